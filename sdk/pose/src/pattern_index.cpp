@@ -1,6 +1,7 @@
 #include "patterntrack/pose/pattern_index.h"
 
 #include <Eigen/Geometry>
+#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -61,44 +62,7 @@ PatternIndex::PatternIndex(const PatternModel& model) {
     c = static_cast<int>(i);
   }
 
-  // Roll twin: offsets from the 180-degree-rolled dots to their nearest dots.
-  {
-    std::vector<double> ox, oy;
-    for (std::size_t i = 0; i < n; ++i) {
-      std::size_t j = 0;
-      double best = std::numeric_limits<double>::infinity();
-      for (std::size_t k = 0; k < n; ++k) {
-        const double d2 = (gnomonic_[k] + gnomonic_[i]).squaredNorm();
-        if (d2 < best) {
-          best = d2;
-          j = k;
-        }
-      }
-      if (!(best < 0.5 * min_spacing_ * min_spacing_)) continue;  // within 0.71 spacing
-      ox.push_back(gnomonic_[j].x() + gnomonic_[i].x());
-      oy.push_back(gnomonic_[j].y() + gnomonic_[i].y());
-    }
-    if (ox.size() * 10 >= n * 9) {  // nearly every rolled dot lands near a dot
-      std::nth_element(ox.begin(), ox.begin() + ox.size() / 2, ox.end());
-      std::nth_element(oy.begin(), oy.begin() + oy.size() / 2, oy.end());
-      const double mx = ox[ox.size() / 2], my = oy[oy.size() / 2];
-      // Rotation moving gnomonic points by (+mx, +my): about y by atan(mx), about x by -atan(my).
-      const Eigen::Matrix3d S = (Eigen::AngleAxisd(std::atan(mx), Eigen::Vector3d::UnitY()) *
-                                 Eigen::AngleAxisd(-std::atan(my), Eigen::Vector3d::UnitX()))
-                                    .toRotationMatrix();
-      twin_ = S * Eigen::Vector3d(-1.0, -1.0, 1.0).asDiagonal();
-      has_twin_ = true;
-      twin_map_.assign(n, -1);
-      for (std::size_t i = 0; i < n; ++i) {
-        const Eigen::Vector3d r = twin_ * rays_[i];
-        if (!(r.z() > 0.0)) continue;
-        double d2 = 0.0;
-        twin_map_[i] =
-            nearest(Eigen::Vector2d(r.x() / r.z(), r.y() / r.z()), 0.5 * min_spacing_, d2);
-      }
-    }
-  }
-
+  find_twin();
   if (!has_twin_) twin_map_.assign(n, -1);
 
   // Pattern-wide lattice coordinates: minigrids side by side, phase rows ranked.
@@ -148,6 +112,71 @@ PatternIndex::PatternIndex(const PatternModel& model) {
     std::vector<int> cls{rep};
     cls.insert(cls.end(), members.begin(), members.end());
     classes_.push_back(std::move(cls));
+  }
+}
+
+void PatternIndex::find_twin() {
+  // The rolled pattern R r_i (R = roll by 180 degrees) is moved by a small rotation
+  // S onto the dots. Candidates for S take the rolled dot nearest the axis onto each
+  // dot within two pitches of it; the candidate that lands the most rolled dots
+  // within 0.2 pitch of a dot wins and is refined by Kabsch over those pairs. A
+  // per-dot nearest-offset median would pick the wrong S whenever a shift that
+  // suits most columns leaves the minigrid edges in the gaps (the iPhone phase:
+  // -0.3 pitch fits 3 of 4 columns, +0.75 pitch fits every dot).
+  const std::size_t n = rays_.size();
+  const Eigen::Matrix3d roll = Eigen::Vector3d(-1.0, -1.0, 1.0).asDiagonal();
+  const double tol2 = std::pow(0.2 * pitch_, 2);
+  auto mapped = [&](const Eigen::Matrix3d& M, std::vector<int>& map) {
+    map.assign(n, -1);
+    int count = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      const Eigen::Vector3d r = M * rays_[i];
+      if (!(r.z() > 0.0)) continue;
+      double d2 = 0.0;
+      const int j = nearest(Eigen::Vector2d(r.x() / r.z(), r.y() / r.z()), 0.5 * min_spacing_, d2);
+      if (j >= 0 && (r - rays_[j]).squaredNorm() <= tol2) {  // chord ~ angle, radians
+        map[i] = j;
+        ++count;
+      }
+    }
+    return count;
+  };
+  std::size_t axis = 0;
+  for (std::size_t i = 1; i < n; ++i)
+    if (rays_[i].z() > rays_[axis].z()) axis = i;
+  const Eigen::Vector3d a = roll * rays_[axis];
+  Eigen::Matrix3d best_M = Eigen::Matrix3d::Identity();
+  int best_count = -1;
+  std::vector<int> map;
+  for (std::size_t j = 0; j < n; ++j) {
+    if (std::acos(std::clamp(a.dot(rays_[j]), -1.0, 1.0)) > 2.0 * pitch_) continue;
+    const Eigen::Matrix3d S = Eigen::Quaterniond::FromTwoVectors(a, rays_[j]).toRotationMatrix();
+    const int count = mapped(S * roll, map);
+    if (count > best_count) {
+      best_count = count;
+      best_M = S * roll;
+    }
+  }
+  if (best_count < 0 || static_cast<std::size_t>(best_count) * 10 < n * 9) return;
+  // Kabsch: the rotation taking every rolled dot onto its partner, then the final map.
+  for (int pass = 0; pass < 2; ++pass) {
+    mapped(best_M, map);
+    Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+    for (std::size_t i = 0; i < n; ++i)
+      if (map[i] >= 0) C += rays_[map[i]] * rays_[i].transpose();
+    const Eigen::JacobiSVD<Eigen::Matrix3d> svd(C, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
+    D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0 ? -1.0 : 1.0;
+    best_M = svd.matrixU() * D * svd.matrixV().transpose();
+  }
+  twin_ = best_M;
+  has_twin_ = true;
+  twin_map_.assign(n, -1);
+  for (std::size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3d r = twin_ * rays_[i];
+    if (!(r.z() > 0.0)) continue;
+    double d2 = 0.0;
+    twin_map_[i] = nearest(Eigen::Vector2d(r.x() / r.z(), r.y() / r.z()), 0.5 * min_spacing_, d2);
   }
 }
 

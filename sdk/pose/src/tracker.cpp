@@ -26,11 +26,16 @@ bool Tracker::passes_gate(const Rigid& T, const Rigid& pred, double dt) const {
   return (T.t - pred.t).norm() <= std::max(opt_.gate_floor, opt_.max_speed * dt);
 }
 
-void Tracker::accept(PoseEstimate& e, double timestamp) {
+bool Tracker::turns_plausibly(const Rigid& T, const Rigid& pred, double dt) const {
+  return rotation_angle_between(T.R, pred.R) <= opt_.max_turn_rate * std::max(0.0, dt);
+}
+
+bool Tracker::accept(PoseEstimate& e, double timestamp) {
   const Rigid meas = e.T_viewer_projector;
   e.raw_T_viewer_projector = meas;
   const double dt = timestamp - last_time_;
-  if (!have_ || rotation_angle_between(meas.R, predict(dt).R) > opt_.max_turn_rate * dt) {
+  const bool restart = !have_ || !turns_plausibly(meas, predict(dt), dt);
+  if (restart) {
     pose_ = meas;
     v_.setZero();
     w_.setZero();
@@ -48,37 +53,29 @@ void Tracker::accept(PoseEstimate& e, double timestamp) {
   have_ = true;
   last_time_ = timestamp;
   e.T_viewer_projector = pose_;
+  return restart;
 }
 
 void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double timestamp,
-                         double dt, bool searched) {
+                         double dt, bool fresh) {
   if (!opt_.resolve_twin || !est_.index().has_twin()) return;
-  if (searched) {  // a fresh identity: start weighing afresh
-    have_alt_ = false;
+  if (fresh) {  // a new identity (the filter restarted): start weighing afresh
     evidence_ = 0.0;
     twin_quiet_until_ = -1e300;
   }
   evidence_ *= std::exp(-std::max(0.0, dt) / opt_.twin_memory);
   if (timestamp < twin_quiet_until_) return;
-  PoseEstimate a;
-  if (have_alt_)
-    a = est_.refine_from(points, Rigid{so3_exp(w_ * dt) * alt_.R, alt_.t + v_ * dt},
-                         opt_.track_tolerance);
-  else
-    a = est_.twin_of(points, e);
+  // The twin of this frame's own measurement: no drift of a separately tracked twin.
+  const PoseEstimate a = est_.twin_of(points, e);
   const double n = static_cast<double>(points.cols());
   if (!a.ok || a.inliers < opt_.min_track_fraction * e.inliers) {
-    have_alt_ = false;
     evidence_ = 0.0;
     twin_quiet_until_ = timestamp + opt_.twin_recheck;
     return;
   }
-  have_alt_ = true;
-  alt_ = a.T_viewer_projector;
   evidence_ += n * (a.cost - e.cost);
   if (evidence_ < -opt_.twin_switch) {
     // The twin explains the dots better: it becomes the track.
-    const Rigid old = e.raw_T_viewer_projector;
     pose_ = a.T_viewer_projector;
     e.T_viewer_projector = pose_;
     e.raw_T_viewer_projector = a.T_viewer_projector;
@@ -87,13 +84,43 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
     e.rms = a.rms;
     e.cost = a.cost;
     e.source = "twin";
-    alt_ = old;
     evidence_ = -evidence_;
   } else if (evidence_ > opt_.twin_settled) {
-    have_alt_ = false;
     evidence_ = 0.0;
     twin_quiet_until_ = timestamp + opt_.twin_recheck;
   }
+}
+
+bool Tracker::choose_against_prior(PoseEstimate& f, const Rigid& pred, double dt, int n) const {
+  struct Option {
+    bool gate, turn;
+    double cost, dist;
+  };
+  auto option = [&](const Rigid& T, double cost) {
+    return Option{passes_gate(T, pred, dt), turns_plausibly(T, pred, dt), cost,
+                  (T.t - pred.t).norm()};
+  };
+  const Option best = option(f.T_viewer_projector, f.cost);
+  const Option ru = f.has_runner_up ? option(f.runner_up_T_viewer_projector, f.runner_up_cost)
+                                    : Option{false, false, 0.0, 0.0};
+  if (!best.gate && !ru.gate) return false;
+  bool take_ru = !best.gate;
+  if (best.gate && ru.gate) {
+    if (best.turn != ru.turn)
+      // A relabelling (the roll twin, a lattice shift) against one consistent with the
+      // track: the track's identity stands unless this frame clearly refutes it.
+      take_ru = ru.turn && static_cast<double>(n) * (ru.cost - best.cost) <= opt_.research_margin;
+    else if (f.ambiguity >= opt_.tie_ambiguity)
+      take_ru = ru.dist < best.dist;
+  }
+  if (take_ru) {
+    std::swap(f.T_viewer_projector, f.runner_up_T_viewer_projector);
+    std::swap(f.matches, f.runner_up_matches);
+    std::swap(f.inliers, f.runner_up_inliers);
+    std::swap(f.cost, f.runner_up_cost);
+    f.source = "runner-up";
+  }
+  return true;
 }
 
 PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
@@ -115,26 +142,20 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
         last_search_ = timestamp;
         PoseEstimate f = est_.estimate(points);
         if (f.ok && static_cast<double>(n) * (e.cost - f.cost) > opt_.research_margin) {
-          accept(f, timestamp);
-          weigh_twin(points, f, timestamp, dt, true);
+          const bool fresh = accept(f, timestamp);
+          weigh_twin(points, f, timestamp, dt, fresh);
           return f;
         }
       }
       e.source = "track";
-      accept(e, timestamp);
-      weigh_twin(points, e, timestamp, dt, false);
+      const bool fresh = accept(e, timestamp);
+      weigh_twin(points, e, timestamp, dt, fresh);
       return e;
     }
     PoseEstimate f = est_.estimate(points);
     last_search_ = timestamp;
     if (!f.ok) return f;
-    const bool best_ok = passes_gate(f.T_viewer_projector, pred, dt);
-    const bool ru_ok = f.has_runner_up && passes_gate(f.runner_up_T_viewer_projector, pred, dt);
-    bool take_ru = !best_ok && ru_ok;
-    if (best_ok && ru_ok && f.ambiguity >= opt_.tie_ambiguity)
-      take_ru = (f.runner_up_T_viewer_projector.t - pred.t).norm() <
-                (f.T_viewer_projector.t - pred.t).norm();
-    if (!best_ok && !ru_ok) {
+    if (!choose_against_prior(f, pred, dt, n)) {
       PoseEstimate none;
       none.matches.assign(n, -1);
       none.reason = "motion gate: no hypothesis within " +
@@ -146,23 +167,13 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
       none.cpu_time_s = f.cpu_time_s;
       return none;
     }
-    if (take_ru) {
-      std::swap(f.T_viewer_projector, f.runner_up_T_viewer_projector);
-      std::swap(f.matches, f.runner_up_matches);
-      std::swap(f.inliers, f.runner_up_inliers);
-      std::swap(f.cost, f.runner_up_cost);
-      f.source = "runner-up";
-    }
-    accept(f, timestamp);
-    weigh_twin(points, f, timestamp, dt, true);
+    const bool fresh = accept(f, timestamp);
+    weigh_twin(points, f, timestamp, dt, fresh);
     return f;
   }
   PoseEstimate f = est_.estimate(points);
   last_search_ = timestamp;
-  if (f.ok) {
-    accept(f, timestamp);
-    weigh_twin(points, f, timestamp, 0.0, true);
-  }
+  if (f.ok) weigh_twin(points, f, timestamp, 0.0, accept(f, timestamp));
   return f;
 }
 

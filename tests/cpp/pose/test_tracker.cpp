@@ -2,6 +2,7 @@
 // timestamps, smoothing lag; DeviceModel loading and composition.
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <random>
 
 #include "patterntrack/pose/device_model.h"
@@ -22,6 +23,11 @@ const pt::PatternModel& model() {
 
 const Eigen::Vector3d kNormal = Eigen::Vector3d(0.1, -0.2, -1.0).normalized();
 const double kD = kNormal.dot(Eigen::Vector3d(0, 0, 1.8));
+
+// Angle between two poses' rotations, radians.
+double ang_err(const Rigid& a, const Rigid& b) {
+  return pt::pose::rotation_angle_between(a.R, b.R);
+}
 
 // Projector moving right at `speed` m/s and rolling slowly, aimed at the wall.
 Rigid pose_at(double t, double speed) {
@@ -130,4 +136,39 @@ TEST(DeviceModel, LoadsAndComposes) {
   EXPECT_LT((back.R - T_vp.R).norm(), 1e-12);
   EXPECT_THROW(pt::pose::DeviceModel::from_file(path, "no-such-phone"), std::invalid_argument);
   EXPECT_THROW(pt::pose::DeviceModel::from_file("/nonexistent.json", "x"), std::invalid_argument);
+}
+
+TEST(Tracker, SettlesTheRollTwinOverTime) {
+  // A narrow view of a far pattern: about 20 noisy dots, where one frame often
+  // cannot tell the pose from its near-180-degree roll twin (PATTERN.md).
+  SceneOptions narrow;
+  narrow.half_fov_x = 0.16;
+  narrow.half_fov_y = 0.12;
+  narrow.outliers = 1;
+  const Eigen::Vector3d n = Eigen::Vector3d(0.0, 0.0, -1.0);
+  const double d = n.dot(Eigen::Vector3d(0, 0, 2.2));
+  auto pose = [](double t) {
+    const Eigen::Vector3d c(-0.25 + 0.1 * t, 0.05, 0.3);
+    return Rigid{look_rotation(Eigen::Vector3d(0.05, 0, 2.2) - c, 2.0 + 0.2 * t), c};
+  };
+  int single_twins = 0, tracker_twins = 0, counted = 0;
+  for (int seed = 0; seed < 3; ++seed) {
+    Tracker trk(model());
+    pt::pose::PoseEstimator single(model());
+    std::mt19937 rng(100 + seed);
+    for (int k = 0; k < 45; ++k) {
+      const double t = k / 30.0;
+      const Scene s = observe(model(), rng, pose(t), n, d, narrow);
+      const auto e = trk.update(s.points, t);
+      const auto f = single.estimate(s.points);
+      if (k < 15) continue;  // the tracker needs a few frames of evidence
+      ++counted;
+      single_twins += f.ok && ang_err(f.T_viewer_projector, s.T_viewer_projector) > 0.05;
+      tracker_twins += e.ok && ang_err(e.T_viewer_projector, s.T_viewer_projector) > 0.05;
+    }
+  }
+  std::printf("wrong orientation: single frame %d, tracker %d of %d frames\n", single_twins,
+              tracker_twins, counted);
+  EXPECT_GT(single_twins, 0);                  // the scene is hard for one frame ...
+  EXPECT_LT(tracker_twins * 4, single_twins);  // ... and the tracker settles it
 }

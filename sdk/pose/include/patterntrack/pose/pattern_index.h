@@ -12,11 +12,12 @@
 // place inside their minigrid are one class, represented by the member whose
 // centre is closest to the pattern axis.
 //
-// Roll twin: when the pattern rolled by 180 degrees about the emitter axis lands
-// near its own dots (the iPhone pattern does, about 0.3 pitch away), twin()
-// is the rotation M of the emitter frame (roll by 180 degrees, then the small
-// rotation that moves the rolled dots onto the nearest dots): a pose
-// T_projector_viewer and M * T_projector_viewer explain a frame almost equally.
+// Roll twin: when the pattern rolled by 180 degrees about the emitter axis,
+// then turned by a small rotation, lands on its own dots (the iPhone phase
+// does: rolled, it sits 0.3 pitch beside most dots, and a turn of 0.75 pitch
+// lands every dot within 0.1 pitch), twin() is that rotation M of the emitter
+// frame and twin_dot() the label each dot takes: a pose T_projector_viewer and
+// M * T_projector_viewer explain a frame almost equally.
 #pragma once
 
 #include <Eigen/Core>
@@ -80,6 +81,9 @@ class PatternIndex {
   int twin_dot(int id) const { return twin_map_[id]; }
 
  private:
+  // Sets twin_, has_twin_ and twin_map_ (see above); needs rays_, the grid and pitch_.
+  void find_twin();
+
   std::vector<Eigen::Vector3d> rays_;
   std::vector<Eigen::Vector2d> gnomonic_;
   std::vector<Eigen::Matrix<double, 2, 3>> tangent_;

@@ -10,18 +10,20 @@
 // (no search). If that does not explain the frame, run the full search and
 // take the best pose that passes the motion gate (a jump of more than
 // max_speed * dt from the prediction, by default 20 cm in 33 ms, is
-// implausible), else its runner-up, else report no estimate. When best and
-// runner-up are nearly tied (a minigrid shift or the roll twin), the one
-// closer to the prediction wins. After lost_after seconds without a pose the
-// tracker re-acquires from scratch with no gate. Smoothing is an alpha-beta
-// filter on position and rotation: it follows constant velocity without lag
-// and never delays a measurement by more than the frame itself. A timestamp
-// that does not increase resets the tracker.
+// implausible), else its runner-up, else report no estimate. Of two that pass,
+// one consistent with the track's orientation beats a relabelling of it (the
+// roll twin, a lattice shift) unless the frame refutes the track by
+// research_margin; otherwise on a near tie the one closer to the prediction
+// wins. After lost_after seconds without a pose the tracker re-acquires from
+// scratch with no gate. Smoothing is an alpha-beta filter on position and
+// rotation: it follows constant velocity without lag and never delays a
+// measurement by more than the frame itself. A timestamp that does not
+// increase resets the tracker.
 //
 // The near-180-degree roll twin fits almost every single frame as well as the
 // truth (PATTERN.md), and it moves consistently, so neither the prior nor the
-// gate separates them. The tracker therefore refines the rolled pose next to
-// its own each frame and sums both refined costs over time; when the twin
+// gate separates them. The tracker therefore refines the twin of each frame's
+// measurement and sums the refined costs of both over time; when the twin
 // explains the dots better by twin_switch (whitened sigma^2, summed over dots
 // and frames) the track switches to it (source "twin"), and once it is worse by
 // twin_settled it is dropped and re-examined after twin_recheck seconds.
@@ -79,9 +81,15 @@ class Tracker {
  private:
   Rigid predict(double dt) const;
   bool passes_gate(const Rigid& T, const Rigid& pred, double dt) const;
-  void accept(PoseEstimate& e, double timestamp);
+  // Rotation from the prediction within max_turn_rate * dt: motion, not a relabelling.
+  bool turns_plausibly(const Rigid& T, const Rigid& pred, double dt) const;
+  // Picks best or runner-up of a search against the prediction (gate, then the track's
+  // identity, then nearness on a tie), swapping the runner-up in; false: neither passes.
+  bool choose_against_prior(PoseEstimate& f, const Rigid& pred, double dt, int n) const;
+  // Blends the measurement into the filter; true when the filter restarted from it.
+  bool accept(PoseEstimate& e, double timestamp);
   void weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double timestamp, double dt,
-                  bool searched);
+                  bool fresh);
 
   PoseEstimator est_;
   TrackerOptions opt_;
@@ -92,9 +100,7 @@ class Tracker {
   Rigid pose_;                                   // smoothed T_viewer_projector at last_time_
   Eigen::Vector3d v_ = Eigen::Vector3d::Zero();  // m/s, viewer frame
   Eigen::Vector3d w_ = Eigen::Vector3d::Zero();  // rad/s, viewer frame (left increment)
-  bool have_alt_ = false;
-  Rigid alt_;              // raw twin pose at last_time_
-  double evidence_ = 0.0;  // summed cost(twin) - cost(track), sigma^2
+  double evidence_ = 0.0;                        // summed cost(twin) - cost(track), sigma^2
   double twin_quiet_until_ = -1e300;
   double last_search_ = -1e300;
 };
