@@ -1,9 +1,12 @@
 #include "sources/file_source.h"
 
 #include <time.h>
+#include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 
+#include "log.h"
 #include "monotonic_clock.h"
 
 namespace pt::fw {
@@ -32,8 +35,28 @@ bool parse_source_spec(const std::string& text, SourceSpec* spec, std::string* e
   return false;
 }
 
+std::size_t default_sim_preload_bytes() {
+  constexpr std::size_t kCap = std::size_t{1} << 30;
+  const long pages = ::sysconf(_SC_PHYS_PAGES), page = ::sysconf(_SC_PAGESIZE);
+  if (pages <= 0 || page <= 0) return kCap / 16;
+  return std::min(kCap, static_cast<std::size_t>(pages) / 16 * static_cast<std::size_t>(page));
+}
+
+namespace {
+// Memory a decoded frame holds, bytes (pixels and depth; the side data is small).
+std::size_t decoded_bytes(const CapturedFrame& f) {
+  std::size_t n = sizeof(CapturedFrame) + f.image.bytes.size();
+  if (f.surface.depth) n += sizeof(DepthMap) + f.surface.depth->z_m.size() * sizeof(float);
+  return n;
+}
+}  // namespace
+
 FileSource::FileSource(std::string dir, double fps, bool loop, bool live_timestamps)
-    : dir_(std::move(dir)), fps_(fps), loop_(loop), live_(live_timestamps) {}
+    : dir_(std::move(dir)),
+      fps_(fps),
+      loop_(loop),
+      live_(live_timestamps),
+      preload_bytes_(live_timestamps ? default_sim_preload_bytes() : 0) {}
 
 std::string FileSource::name() const { return (live_ ? "sim:" : "file:") + dir_; }
 
@@ -42,6 +65,24 @@ void FileSource::start() {
     folder_ = std::make_unique<CaptureFolder>(CaptureFolder::open(dir_));
   } catch (const CaptureFolderError& e) {
     throw SourceError(std::string("capture folder unusable: ") + e.what());
+  }
+  ahead_.clear();
+  std::size_t bytes = 0;
+  while (ahead_.size() < folder_->size() && bytes < preload_bytes_) {
+    Decoded d;
+    try {
+      d.frame = folder_->read(ahead_.size());
+    } catch (const CaptureFolderError& e) {
+      d.error = e.what();
+    }
+    const std::size_t n = decoded_bytes(d.frame);
+    if (bytes + n > preload_bytes_) break;
+    bytes += n;
+    ahead_.push_back(std::move(d));
+  }
+  if (!ahead_.empty()) {
+    PT_INFO(name() << ": " << ahead_.size() << " of " << folder_->size()
+                   << " frames decoded ahead (" << (bytes >> 20) << " MiB)");
   }
   index_ = 0;
   next_due_ns_ = monotonic_now_ns();
@@ -62,23 +103,32 @@ NextStatus FileSource::next(SourceFrame* frame, int, std::string* error) {
     const int64_t now = monotonic_now_ns();
     if (next_due_ns_ < now - frame_duration_ns_) next_due_ns_ = now;  // fell behind: resync
   }
-  try {
-    current_ = folder_->read(i);
-  } catch (const CaptureFolderError& e) {
-    *error = e.what();
-    return NextStatus::kBadFrame;
+  const CapturedFrame* cf = &current_;
+  if (i < ahead_.size()) {
+    if (!ahead_[i].error.empty()) {
+      *error = ahead_[i].error;
+      return NextStatus::kBadFrame;
+    }
+    cf = &ahead_[i].frame;
+  } else {
+    try {
+      current_ = folder_->read(i);
+    } catch (const CaptureFolderError& e) {
+      *error = e.what();
+      return NextStatus::kBadFrame;
+    }
   }
-  frame->image = current_.image.view();
-  frame->surface = current_.surface;
+  frame->image = cf->image.view();
+  frame->surface = cf->surface;
   frame->name = folder_->frame_name(i);
-  frame->exposure_us = current_.exposure_us.value_or(0);
-  frame->row_time_ns = current_.row_time_ns.value_or(0);
-  if (live_ || !current_.timestamp_ns) {
+  frame->exposure_us = cf->exposure_us.value_or(0);
+  frame->row_time_ns = cf->row_time_ns.value_or(0);
+  if (live_ || !cf->timestamp_ns) {
     frame->timestamp_ns =
         live_ ? monotonic_now_ns()
               : static_cast<int64_t>(i) * (frame_duration_ns_ ? frame_duration_ns_ : 33333333);
   } else {
-    frame->timestamp_ns = *current_.timestamp_ns;
+    frame->timestamp_ns = *cf->timestamp_ns;
   }
   return NextStatus::kFrame;
 }

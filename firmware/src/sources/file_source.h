@@ -3,21 +3,33 @@
 // file: frames in order; with loop = false (and always with --once) next()
 // returns kEnd after the last frame. fps > 0 paces frames in real time.
 // sim: the same with real-time pacing at fps and looping, timestamps taken
-// from the module clock at hand-out (as a camera would).
+// from the module clock at hand-out (as a camera would). A camera's frames
+// arrive by DMA at no CPU cost, so the sim source decodes its folder ahead, in
+// start(), up to preload_bytes of decoded frames (default_sim_preload_bytes());
+// frames past that budget are decoded at hand-out, as the file source does.
 // A frame that cannot be read returns kBadFrame with the reason; the next
 // call moves on to the following frame.
 #pragma once
 
+#include <cstddef>
 #include <memory>
+#include <vector>
 
 #include "sources/capture_folder.h"
 #include "sources/frame_source.h"
 
 namespace pt::fw {
 
+// Decode-ahead budget of a sim source, bytes: 1 GiB, at most 1/16 of physical memory.
+std::size_t default_sim_preload_bytes();
+
 class FileSource : public FrameSource {
  public:
   FileSource(std::string dir, double fps, bool loop, bool live_timestamps);
+  // Bytes of decoded frames start() keeps (default: the sim budget for a sim
+  // source, 0 for a file source); takes effect at the next start().
+  void set_preload_bytes(std::size_t bytes) { preload_bytes_ = bytes; }
+  std::size_t preloaded_frames() const { return ahead_.size(); }
   std::string name() const override;
   void start() override;
   void stop() override {}
@@ -30,7 +42,13 @@ class FileSource : public FrameSource {
   double fps_;
   bool loop_;
   bool live_;
+  struct Decoded {
+    CapturedFrame frame;
+    std::string error;  // non-empty: the frame could not be read
+  };
+  std::size_t preload_bytes_;
   std::unique_ptr<CaptureFolder> folder_;
+  std::vector<Decoded> ahead_;  // frames 0 .. ahead_.size() - 1, decoded at start()
   std::size_t index_ = 0;
   CapturedFrame current_;
   int64_t next_due_ns_ = 0;

@@ -61,6 +61,51 @@ TEST(CaptureFolder, Reads16BitFrames) {
   EXPECT_EQ(a.image.view().at(7, 7), 1000u);
 }
 
+// The sim source decodes ahead at start(): the frames it hands out are those of
+// the folder even after the files are gone, bad frames are still reported one
+// by one, and frames past the budget are read at hand-out.
+TEST(FileSource, SimDecodesAheadWithinItsBudget) {
+  TempDir d;
+  make_folder(d, 4);
+  cv::Mat depth(48, 64, CV_16U, cv::Scalar(1500));
+  ASSERT_TRUE(cv::imwrite(d.file("frames/000000.depth.png"), depth));
+  test::write_text(d.file("frames/000002.png"), "not a png");
+  EXPECT_GT(default_sim_preload_bytes(), 0u);
+  FileSource sim(d.path(), 0, false, true);
+  sim.start();
+  EXPECT_EQ(sim.preloaded_frames(), 4u);
+  std::filesystem::remove_all(d.file("frames"));
+  SourceFrame fr;
+  std::string err;
+  ASSERT_EQ(sim.next(&fr, 100, &err), NextStatus::kFrame);
+  EXPECT_EQ(fr.image.at(5, 5), 10u);
+  ASSERT_TRUE(fr.surface.depth);
+  EXPECT_FLOAT_EQ(fr.surface.depth->at(1, 1), 1.5f);
+  ASSERT_EQ(sim.next(&fr, 100, &err), NextStatus::kFrame);
+  EXPECT_EQ(fr.image.at(5, 5), 11u);
+  EXPECT_EQ(sim.next(&fr, 100, &err), NextStatus::kBadFrame);
+  EXPECT_NE(err.find("000002"), std::string::npos) << err;
+  ASSERT_EQ(sim.next(&fr, 100, &err), NextStatus::kFrame);
+  EXPECT_EQ(fr.image.at(5, 5), 13u);
+  EXPECT_EQ(sim.next(&fr, 100, &err), NextStatus::kEnd);
+
+  // A budget of about two frames: the rest comes from the files at hand-out.
+  TempDir d2;
+  make_folder(d2, 4);
+  FileSource part(d2.path(), 0, false, true);
+  part.set_preload_bytes(2 * 64 * 48 + 2 * sizeof(CapturedFrame));
+  part.start();
+  EXPECT_EQ(part.preloaded_frames(), 2u);
+  for (unsigned v = 10; v < 14; ++v) {
+    ASSERT_EQ(part.next(&fr, 100, &err), NextStatus::kFrame) << err;
+    EXPECT_EQ(fr.image.at(3, 3), v);
+  }
+  // A file source decodes nothing ahead by default.
+  FileSource file(d2.path(), 0, false, false);
+  file.start();
+  EXPECT_EQ(file.preloaded_frames(), 0u);
+}
+
 TEST(CaptureFolder, FolderLevelErrorsAreClear) {
   TempDir d;
   EXPECT_THROW(CaptureFolder::open(d.file("missing")), CaptureFolderError);
