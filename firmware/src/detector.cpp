@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <numeric>
 #include <stdexcept>
 
@@ -195,52 +196,89 @@ void Detector::smooth() {
 }
 
 void Detector::open_background() {
-  // Grey opening (erosion then dilation) with a square of side 2R + 1, each
+  // Grey opening (erosion then dilation) with a square of side k = 2R + 1, each
   // done as a horizontal then a vertical running extremum; borders replicate.
+  // A running extremum over k samples by doubling: e_2p[i] = ext(e_p[i], e_p[i + p])
+  // spans 2p samples, and k = ext(e_p[i], e_p[i + k - p]) for the largest p <= k,
+  // so ~log2(k) + 1 operations per pixel and pass whatever R is.
   const int r = params_.background_radius;
-  const int w = width_;
-  const std::size_t n = static_cast<std::size_t>(w) * height_;
+  const int k = 2 * r + 1;
+  int p_max = 1;
+  while (2 * p_max <= k) p_max *= 2;
+  const int w = width_, h = height_;
+  const std::size_t n = static_cast<std::size_t>(w) * h;
   back_.resize(n);
   tmp_.resize(n);
+  // Rows: a padded copy (r replicated samples each side) in ext_a_, doubled in place
+  // into ext_b_ and back.
+  ext_a_.resize(static_cast<std::size_t>(w + 2 * r));
+  ext_b_.resize(ext_a_.size());
   auto pass_h = [&](const std::vector<uint16_t>& in, std::vector<uint16_t>& out, bool take_min) {
-    for (int y = 0; y < height_; ++y) {
+    const int len = w + 2 * r;
+    for (int y = 0; y < h; ++y) {
       const uint16_t* __restrict src = &in[static_cast<std::size_t>(y) * w];
       uint16_t* __restrict dst = &out[static_cast<std::size_t>(y) * w];
-      auto ext = [take_min](uint16_t a, uint16_t b) {
-        return take_min ? std::min(a, b) : std::max(a, b);
-      };
-      for (int x = 0; x < w; ++x) {
-        if (x == r && w - r > r) x = w - r;  // interior done below
-        uint16_t m = src[x];
-        for (int i = -r; i <= r; ++i) m = ext(m, src[std::clamp(x + i, 0, w - 1)]);
-        dst[x] = m;
-      }
-      if (w - r <= r) continue;
-      for (int x = r; x < w - r; ++x) dst[x] = src[x - r];
-      for (int i = -r + 1; i <= r; ++i) {
+      uint16_t* a = ext_a_.data();
+      uint16_t* b = ext_b_.data();
+      std::fill(a, a + r, src[0]);
+      std::copy(src, src + w, a + r);
+      std::fill(a + r + w, a + len, src[w - 1]);
+      int span = len;  // valid samples of the current level
+      for (int p = 1; p < p_max; p *= 2) {
+        span -= p;
+        uint16_t* __restrict o = b;
+        const uint16_t* __restrict q = a;
         if (take_min) {
-          for (int x = r; x < w - r; ++x) dst[x] = std::min(dst[x], src[x + i]);
+          for (int i = 0; i < span; ++i) o[i] = std::min(q[i], q[i + p]);
         } else {
-          for (int x = r; x < w - r; ++x) dst[x] = std::max(dst[x], src[x + i]);
+          for (int i = 0; i < span; ++i) o[i] = std::max(q[i], q[i + p]);
         }
+        std::swap(a, b);
+      }
+      const uint16_t* __restrict q = a;
+      const int off = k - p_max;
+      if (take_min) {
+        for (int x = 0; x < w; ++x) dst[x] = std::min(q[x], q[x + off]);
+      } else {
+        for (int x = 0; x < w; ++x) dst[x] = std::max(q[x], q[x + off]);
       }
     }
   };
+  // Columns: the same doubling on whole rows; level rows j = 0 .. h + 2r - 1 stand for
+  // image rows j - r (clamped). Level 1 is the input itself, reached through row pointers.
+  ext_rows_.resize(static_cast<std::size_t>(h + 2 * r) * w);
+  ext_rows2_.resize(ext_rows_.size());
   auto pass_v = [&](const std::vector<uint16_t>& in, std::vector<uint16_t>& out, bool take_min) {
-    for (int y = 0; y < height_; ++y) {
-      uint16_t* __restrict dst = &out[static_cast<std::size_t>(y) * w];
-      const uint16_t* __restrict src = &in[static_cast<std::size_t>(y) * w];
-      std::copy(src, src + w, dst);
-      for (int i = 1; i <= r; ++i) {
-        const uint16_t* __restrict a = &in[static_cast<std::size_t>(std::max(y - i, 0)) * w];
-        const uint16_t* __restrict b =
-            &in[static_cast<std::size_t>(std::min(y + i, height_ - 1)) * w];
-        if (take_min) {
-          for (int x = 0; x < w; ++x) dst[x] = std::min(dst[x], std::min(a[x], b[x]));
-        } else {
-          for (int x = 0; x < w; ++x) dst[x] = std::max(dst[x], std::max(a[x], b[x]));
-        }
+    auto ext_row = [take_min, w](const uint16_t* __restrict a, const uint16_t* __restrict b,
+                                 uint16_t* __restrict o) {
+      if (take_min) {
+        for (int x = 0; x < w; ++x) o[x] = std::min(a[x], b[x]);
+      } else {
+        for (int x = 0; x < w; ++x) o[x] = std::max(a[x], b[x]);
       }
+    };
+    const int len = h + 2 * r;
+    auto in_row = [&](int j) {
+      return &in[static_cast<std::size_t>(std::clamp(j - r, 0, h - 1)) * w];
+    };
+    // Level 2 from the input rows (k >= 3, so p_max >= 2).
+    int span = len - 1;
+    uint16_t* a = ext_rows_.data();
+    uint16_t* b = ext_rows2_.data();
+    for (int j = 0; j < span; ++j)
+      ext_row(in_row(j), in_row(j + 1), a + static_cast<std::size_t>(j) * w);
+    for (int p = 2; p < p_max; p *= 2) {
+      span -= p;
+      for (int j = 0; j < span; ++j) {
+        ext_row(a + static_cast<std::size_t>(j) * w, a + static_cast<std::size_t>(j + p) * w,
+                b + static_cast<std::size_t>(j) * w);
+      }
+      std::swap(a, b);
+    }
+    const int off = k - p_max;
+    for (int y = 0; y < h; ++y) {
+      ext_row(a + static_cast<std::size_t>(y) * w, a + static_cast<std::size_t>(y + off) * w,
+              &out[static_cast<std::size_t>(y) * w]);
     }
   };
   pass_h(smooth_, tmp_, true);
@@ -278,6 +316,32 @@ void Detector::open_background() {
   }
 }
 
+int32_t Detector::median_of_samples() {
+  // The element of rank n / 2 (what nth_element gives) by one radix step: a
+  // histogram of the top bits of (v - min) finds the bin holding that rank,
+  // then only that bin's few samples are ordered. No data-dependent branches
+  // over the whole tile (nth_element's partitions mispredict on noise).
+  int32_t lo = samples_[0], hi = samples_[0];
+  for (int32_t v : samples_) {
+    lo = std::min(lo, v);
+    hi = std::max(hi, v);
+  }
+  const uint32_t range = static_cast<uint32_t>(hi - lo);
+  int shift = 0;
+  while ((range >> shift) >= 256u) ++shift;
+  uint32_t count[256] = {0};
+  for (int32_t v : samples_) ++count[static_cast<uint32_t>(v - lo) >> shift];
+  std::size_t rank = samples_.size() / 2;
+  uint32_t bin = 0;
+  while (rank >= count[bin]) rank -= count[bin++];
+  bin_.clear();
+  for (int32_t v : samples_) {
+    if ((static_cast<uint32_t>(v - lo) >> shift) == bin) bin_.push_back(v);
+  }
+  std::nth_element(bin_.begin(), bin_.begin() + static_cast<std::ptrdiff_t>(rank), bin_.end());
+  return bin_[rank];
+}
+
 void Detector::tile_statistics() {
   const int t = params_.tile_px;
   gx_ = (width_ + t - 1) / t;
@@ -299,9 +363,7 @@ void Detector::tile_statistics() {
       }
       if (samples_.empty()) samples_.push_back(0);
       // Offset: median; noise: standard deviation clipped at 3 sigma, twice.
-      const std::size_t mid = samples_.size() / 2;
-      std::nth_element(samples_.begin(), samples_.begin() + mid, samples_.end());
-      const float median = samples_[mid];
+      const float median = static_cast<float>(median_of_samples());
       int64_t s1 = 0, s2 = 0;
       for (int32_t v : samples_) {
         s1 += v;
@@ -365,7 +427,7 @@ int Detector::find(int i) {
 
 void Detector::label() {
   runs_.clear();
-  thr16_.resize(width_);
+  mask_.assign(static_cast<std::size_t>(width_) + 8, 0);
   int prev_begin = 0, prev_end = 0;  // runs of the previous row
   for (int y = 0; y < height_; ++y) {
     const float wy = row_w_[y];
@@ -375,20 +437,27 @@ void Detector::label() {
     const int32_t* __restrict qa = &thr_q_[static_cast<std::size_t>(row_i0_[y]) * width_];
     const int32_t* __restrict qb = &thr_q_[static_cast<std::size_t>(row_i1_[y]) * width_];
     const int wq = static_cast<int>(wy * 256.0f + 0.5f);  // 8-bit fixed-point weight
-    uint16_t* __restrict t16 = thr16_.data();
-    for (int x = 0; x < width_; ++x) {
+    // Mask row (1 = set; S <= 65535, so B + thr needs only its lower clamp), then
+    // runs: most of a frame is background, so 8 mask bytes at a time are skipped
+    // while they are all clear (the row is zero-padded).
+    uint8_t* __restrict m = mask_.data();
+    const int w = width_;
+    for (int x = 0; x < w; ++x) {
       const int thr = qa[x] + (((qb[x] - qa[x]) * wq) >> 8);
-      t16[x] = static_cast<uint16_t>(std::clamp(bk[x] + thr, 0, 65535));
+      m[x] = static_cast<uint8_t>(static_cast<int>(sm[x]) > std::max(bk[x] + thr, 0));
     }
     const int begin = static_cast<int>(runs_.size());
     int x = 0;
     while (x < width_) {
-      if (sm[x] <= thr16_[x]) {
-        ++x;
+      uint64_t word;
+      std::memcpy(&word, m + x, sizeof(word));
+      if (word == 0) {
+        x += 8;
         continue;
       }
+      while (!m[x]) ++x;
       const int x0 = x;
-      while (x < width_ && sm[x] > thr16_[x]) ++x;
+      while (m[x]) ++x;
       const int id = static_cast<int>(runs_.size());
       runs_.push_back(Run{y, x0, x - 1, id});
     }
