@@ -39,13 +39,13 @@ int main(int argc, char** argv) {
       if (eq == std::string::npos) continue;
       const std::string k = kv.substr(0, eq);
       const double v = std::atof(kv.c_str() + eq + 1);
-      if (k == "classes") opt.classes_expanded = static_cast<int>(v);
-      if (k == "quick") opt.quick_refine = static_cast<int>(v);
-      if (k == "full") opt.full_refine = static_cast<int>(v);
+      if (k == "classes") opt.thorough.classes_expanded = static_cast<int>(v);
+      if (k == "quick") opt.fast.quick_refine = static_cast<int>(v);
+      if (k == "full") opt.fast.full_refine = static_cast<int>(v);
       if (k == "coarse") opt.coarse_tolerance = v;
       if (k == "squares") opt.max_squares = static_cast<int>(v);
       if (k == "good") opt.good_fraction = v;
-      if (k == "minsq") opt.min_squares = static_cast<int>(v);
+      if (k == "settled") opt.settled_cost = v;
       if (k == "sym") opt.use_symmetry = v != 0.0;
       if (k == "qrounds") opt.quick.rounds = static_cast<int>(v);
       if (k == "qiter") opt.quick.iterations = static_cast<int>(v);

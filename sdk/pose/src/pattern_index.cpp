@@ -85,7 +85,17 @@ PatternIndex::PatternIndex(const PatternModel& model) {
           static_cast<int>(std::lower_bound(cols.begin(), cols.end(), d.col) - cols.begin());
       gcol_.push_back(nc * d.minigrid_x + cc);
       grow_.push_back(nr * d.minigrid_y + rr);
-      by_cell_[key(gcol_.back(), grow_.back())] = static_cast<int>(i);
+    }
+    col0_ = *std::min_element(gcol_.begin(), gcol_.end());
+    row0_ = *std::min_element(grow_.begin(), grow_.end());
+    lattice_w_ = *std::max_element(gcol_.begin(), gcol_.end()) - col0_ + 1;
+    lattice_h_ = *std::max_element(grow_.begin(), grow_.end()) - row0_ + 1;
+    lattice_.assign(static_cast<std::size_t>(lattice_w_) * lattice_h_, -1);
+    for (std::size_t i = 0; i < n; ++i) {
+      int& place =
+          lattice_[static_cast<std::size_t>(grow_[i] - row0_) * lattice_w_ + (gcol_[i] - col0_)];
+      if (place >= 0) throw std::invalid_argument("PatternIndex: two dots at one lattice place");
+      place = static_cast<int>(i);
     }
   }
 

@@ -60,6 +60,18 @@ void validate_points(const Eigen::Matrix3Xd& points) {
 PoseEstimator::PoseEstimator(const PatternModel& model, EstimatorOptions options)
     : index_(model), opt_(std::move(options)) {}
 
+// Adds f to `full` unless a result with the same pose is there; that one then keeps
+// the lower cost of the two.
+void PoseEstimator::add_distinct(std::vector<RefineResult>& full, RefineResult f) const {
+  for (RefineResult& g : full)
+    if (same_pose(g.T_projector_viewer, f.T_projector_viewer, opt_.distinct_position,
+                  opt_.distinct_angle)) {
+      if (f.cost < g.cost) g = std::move(f);
+      return;
+    }
+  full.push_back(std::move(f));
+}
+
 PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P) const {
   const Stopwatch watch;
   validate_points(P);
@@ -77,183 +89,22 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P) const {
     watch.stamp(est);
     return est;
   }
-  const int floor_needed =
-      std::max(opt_.min_inliers, static_cast<int>(std::ceil(opt_.min_inlier_fraction * n)));
-  const double p4_gate = opt_.max_fourth_angle * index_.pitch();
-  // Coarse hypotheses come from one noisy square: far dots may miss; ask less of them.
-  const int coarse_needed =
-      std::max(opt_.min_inliers, static_cast<int>(std::ceil(opt_.coarse_fraction * n)));
-  const auto& squares = index_.squares();
-  const auto& classes = index_.square_classes();
-
-  std::vector<Hypothesis> pool;       // this square's hypotheses
-  std::vector<RefineResult> refined;  // quick refinements over all squares, distinct poses
-  std::vector<std::pair<double, int>> byd(n);
-  std::vector<int> order(n);
-  int best_refined_inliers = 0;
-
-  auto try_square = [&](const std::array<int, 4>& quad, int s, int o, int needed,
-                        Hypothesis& h) -> bool {
-    std::array<Eigen::Vector3d, 4> y, x;
-    for (int i = 0; i < 4; ++i) {
-      y[i] = index_.ray(squares[s][(i + o) & 3]);
-      x[i] = P.col(quad[i]);
-    }
-    P4PResult r;
-    ++est.hypotheses;
-    if (!p4p(y, x, r) || r.fourth_angle > p4_gate) return false;
-    h.T = r.T_camera_world;
-    h.score = score_hypothesis(index_, P, order, h.T, opt_.coarse_tolerance, needed);
-    return h.score.complete;
-  };
-
-  for (const auto& quad : quads) {
-    if (est.squares_tried >= opt_.max_squares) break;
-    ++est.squares_tried;
-    pool.clear();
-    const Eigen::Vector3d c =
-        0.25 * (P.col(quad[0]) + P.col(quad[1]) + P.col(quad[2]) + P.col(quad[3]));
-    for (int i = 0; i < n; ++i) byd[i] = {(P.col(i) - c).squaredNorm(), i};
-    std::sort(byd.begin(), byd.end());
-    for (int i = 0; i < n; ++i) order[i] = byd[i].second;
-
-    if (opt_.use_symmetry) {
-      // Stage 1: each class through its representative, every ordering.
-      struct Pair {
-        int cls, o;
-        CoarseScore score;
-      };
-      std::vector<Pair> pairs;
-      for (int ci = 0; ci < static_cast<int>(classes.size()); ++ci)
-        for (int o = 0; o < 4; ++o) {
-          Hypothesis h;
-          if (try_square(quad, classes[ci][0], o, coarse_needed, h))
-            pairs.push_back({ci, o, h.score});
-        }
-      std::sort(pairs.begin(), pairs.end(),
-                [](const Pair& a, const Pair& b) { return better(a.score, b.score); });
-      if (static_cast<int>(pairs.size()) > opt_.classes_expanded)
-        pairs.resize(opt_.classes_expanded);
-      // Stage 2: expand the best pairs to every member of their class.
-      for (const Pair& pr : pairs) {
-        const int needed = std::max(coarse_needed, pr.score.inliers / 2);
-        for (std::size_t m = 1; m < classes[pr.cls].size(); ++m) {
-          Hypothesis h;
-          if (try_square(quad, classes[pr.cls][m], pr.o, needed, h)) pool.push_back(h);
-        }
-      }
-    } else {
-      for (int s = 0; s < static_cast<int>(squares.size()); ++s)
-        for (int o = 0; o < 4; ++o) {
-          Hypothesis h;
-          if (try_square(quad, s, o, coarse_needed, h)) pool.push_back(h);
-        }
-    }
-
-    // Quick refinement of this square's best distinct hypotheses.
-    std::sort(pool.begin(), pool.end(),
-              [](const Hypothesis& a, const Hypothesis& b) { return better(a.score, b.score); });
-    std::vector<Rigid> distinct;
-    for (const Hypothesis& h : pool) {
-      if (static_cast<int>(distinct.size()) >= opt_.quick_refine) break;
-      bool dup = false;
-      for (const Rigid& d : distinct)
-        dup = dup || same_pose(d, h.T, opt_.distinct_position, opt_.distinct_angle);
-      if (!dup) distinct.push_back(h.T);
-    }
-    for (const Rigid& T : distinct) {
-      RefineResult q = refine_pose(index_, P, T, opt_.quick);
-      if (!q.ok) continue;
-      bool dup = false;
-      for (RefineResult& g : refined)
-        if (same_pose(g.T_projector_viewer, q.T_projector_viewer, opt_.distinct_position,
-                      opt_.distinct_angle)) {
-          dup = true;
-          if (q.cost < g.cost) g = q;
-        }
-      best_refined_inliers = std::max(best_refined_inliers, q.inliers);
-      if (!dup) refined.push_back(std::move(q));
-    }
-    if (est.squares_tried >= opt_.min_squares && best_refined_inliers >= opt_.good_fraction * n)
-      break;
+  std::vector<RefineResult> full = search(P, quads, opt_.fast, est);
+  const bool settled = !full.empty() && full[0].inliers >= opt_.good_fraction * n &&
+                       full[0].cost <= opt_.settled_cost;
+  if (!settled) {
+    for (RefineResult& f : search(P, quads, opt_.thorough, est)) add_distinct(full, std::move(f));
+    std::sort(full.begin(), full.end(),
+              [](const RefineResult& x, const RefineResult& y) { return x.cost < y.cost; });
   }
-  if (refined.empty()) {
-    est.reason = "no hypothesis explains " + std::to_string(coarse_needed) + " of " +
+  if (full.empty()) {
+    est.reason = "no hypothesis explains " + std::to_string(coarse_needed(n)) + " of " +
                  std::to_string(n) + " dots";
     watch.stamp(est);
     return est;
   }
-
-  // Full refinement of the best few; the lowest refined cost wins.
-  std::sort(refined.begin(), refined.end(),
-            [](const RefineResult& a, const RefineResult& b) { return a.cost < b.cost; });
-  std::vector<RefineResult> full;
-  for (const RefineResult& q : refined) {
-    if (static_cast<int>(full.size()) >= opt_.full_refine) break;
-    RefineResult f = refine_pose(index_, P, q.T_projector_viewer, opt_.refine);
-    if (!f.ok) continue;
-    bool dup = false;
-    for (const RefineResult& g : full)
-      dup = dup || same_pose(g.T_projector_viewer, f.T_projector_viewer, opt_.distinct_position,
-                             opt_.distinct_angle);
-    if (!dup) full.push_back(std::move(f));
-  }
-  // The roll twin of the best few: one frame's search often finds only one of the two.
-  if (index_.has_twin()) {
-    const std::size_t m = full.size();
-    for (std::size_t k = 0; k < m; ++k) {
-      RefineResult f = refine_twin(index_, P, full[k], opt_.refine);
-      if (!f.ok) continue;
-      bool dup = false;
-      for (RefineResult& g : full)
-        if (same_pose(g.T_projector_viewer, f.T_projector_viewer, opt_.distinct_position,
-                      opt_.distinct_angle)) {
-          dup = true;
-          if (f.cost < g.cost) g = f;
-        }
-      if (!dup) full.push_back(std::move(f));
-    }
-  }
-  std::sort(full.begin(), full.end(),
-            [](const RefineResult& a, const RefineResult& b) { return a.cost < b.cost; });
-  // Hill-climb over lattice relabellings of the best: shifts by one dot (a search
-  // seeded by one noisy square often lands one column or row off) and the twin.
-  for (int climb = 0; climb < opt_.shift_climbs && !full.empty(); ++climb) {
-    RefineResult best_alt;
-    best_alt.cost = full[0].cost;
-    bool improved = false;
-    std::vector<RefineResult> seeds{full[0]};
-    if (index_.has_twin()) {
-      RefineResult tw = refine_twin(index_, P, full[0], opt_.quick);
-      if (tw.ok) {
-        if (tw.cost < best_alt.cost) {
-          best_alt = tw;
-          improved = true;
-        }
-        seeds.push_back(std::move(tw));
-      }
-    }
-    for (const RefineResult& seed : seeds)
-      for (int dr = -1; dr <= 1; ++dr)
-        for (int dc = -1; dc <= 1; ++dc) {
-          if (dc == 0 && dr == 0) continue;
-          RefineResult f = refine_shifted(index_, P, seed, dc, dr, opt_.quick);
-          if (f.ok && f.cost < best_alt.cost) {
-            best_alt = std::move(f);
-            improved = true;
-          }
-        }
-    if (!improved) break;
-    RefineResult f = refine_pose(index_, P, best_alt.T_projector_viewer, opt_.refine);
-    if (!f.ok || f.cost >= full[0].cost) break;
-    full.insert(full.begin(), std::move(f));
-  }
-  if (opt_.relabel_radius > 0 && !full.empty()) relabel_sweep(P, full);
-  if (full.empty()) {
-    est.reason = "refinement failed for every hypothesis";
-    watch.stamp(est);
-    return est;
-  }
+  const int floor_needed =
+      std::max(opt_.min_inliers, static_cast<int>(std::ceil(opt_.min_inlier_fraction * n)));
   const RefineResult& best = full[0];
   est.T_viewer_projector = best.T_projector_viewer.inverse();
   est.inliers = best.inliers;
@@ -282,13 +133,144 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P) const {
   return est;
 }
 
+int PoseEstimator::coarse_needed(int n) const {
+  return std::max(opt_.min_inliers, static_cast<int>(std::ceil(opt_.coarse_fraction * n)));
+}
+
+std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
+                                                const std::vector<std::array<int, 4>>& quads,
+                                                const SearchEffort& effort,
+                                                PoseEstimate& est) const {
+  const int n = static_cast<int>(P.cols());
+  const double p4_gate = opt_.max_fourth_angle * index_.pitch();
+  // Coarse hypotheses come from one noisy square: far dots may miss; ask less of them.
+  const int needed0 = coarse_needed(n);
+  const auto& squares = index_.squares();
+  const auto& classes = index_.square_classes();
+
+  std::vector<Hypothesis> pool;       // this square's hypotheses
+  std::vector<RefineResult> refined;  // quick refinements over all squares, distinct poses
+  std::vector<std::pair<double, int>> byd(n);
+  std::vector<int> order(n);
+  int best_refined_inliers = 0;
+
+  auto try_square = [&](const std::array<int, 4>& quad, int s, int o, int needed,
+                        Hypothesis& h) -> bool {
+    std::array<Eigen::Vector3d, 4> y, x;
+    for (int i = 0; i < 4; ++i) {
+      y[i] = index_.ray(squares[s][(i + o) & 3]);
+      x[i] = P.col(quad[i]);
+    }
+    P4PResult r;
+    ++est.hypotheses;
+    if (!p4p(y, x, r) || r.fourth_angle > p4_gate) return false;
+    h.T = r.T_camera_world;
+    h.score = score_hypothesis(index_, P, order, h.T, opt_.coarse_tolerance, needed);
+    return h.score.complete;
+  };
+
+  int tried = 0;
+  for (const auto& quad : quads) {
+    if (tried >= opt_.max_squares) break;
+    ++tried;
+    ++est.squares_tried;
+    pool.clear();
+    const Eigen::Vector3d c =
+        0.25 * (P.col(quad[0]) + P.col(quad[1]) + P.col(quad[2]) + P.col(quad[3]));
+    for (int i = 0; i < n; ++i) byd[i] = {(P.col(i) - c).squaredNorm(), i};
+    std::sort(byd.begin(), byd.end());
+    for (int i = 0; i < n; ++i) order[i] = byd[i].second;
+
+    if (opt_.use_symmetry) {
+      // Stage 1: each class through its representative, every ordering.
+      struct Pair {
+        int cls, o;
+        CoarseScore score;
+      };
+      std::vector<Pair> pairs;
+      for (int ci = 0; ci < static_cast<int>(classes.size()); ++ci)
+        for (int o = 0; o < 4; ++o) {
+          Hypothesis h;
+          if (try_square(quad, classes[ci][0], o, needed0, h)) {
+            pairs.push_back({ci, o, h.score});
+            pool.push_back(h);
+          }
+        }
+      std::sort(pairs.begin(), pairs.end(),
+                [](const Pair& a, const Pair& b) { return better(a.score, b.score); });
+      if (static_cast<int>(pairs.size()) > effort.classes_expanded)
+        pairs.resize(effort.classes_expanded);
+      // Stage 2: expand the best pairs to every member of their class.
+      for (const Pair& pr : pairs) {
+        const int needed = std::max(needed0, pr.score.inliers / 2);
+        for (std::size_t m = 1; m < classes[pr.cls].size(); ++m) {
+          if (classes[pr.cls][m] == classes[pr.cls][0]) continue;  // the representative: scored
+          Hypothesis h;
+          if (try_square(quad, classes[pr.cls][m], pr.o, needed, h)) pool.push_back(h);
+        }
+      }
+    } else {
+      for (int s = 0; s < static_cast<int>(squares.size()); ++s)
+        for (int o = 0; o < 4; ++o) {
+          Hypothesis h;
+          if (try_square(quad, s, o, needed0, h)) pool.push_back(h);
+        }
+    }
+
+    // Quick refinement of this square's best distinct hypotheses.
+    std::sort(pool.begin(), pool.end(),
+              [](const Hypothesis& a, const Hypothesis& b) { return better(a.score, b.score); });
+    std::vector<Rigid> distinct;
+    for (const Hypothesis& h : pool) {
+      if (static_cast<int>(distinct.size()) >= effort.quick_refine) break;
+      bool dup = false;
+      for (const Rigid& d : distinct)
+        dup = dup || same_pose(d, h.T, opt_.distinct_position, opt_.distinct_angle);
+      if (!dup) distinct.push_back(h.T);
+    }
+    for (const Rigid& T : distinct) {
+      RefineResult q = refine_pose(index_, P, T, opt_.quick);
+      if (!q.ok) continue;
+      best_refined_inliers = std::max(best_refined_inliers, q.inliers);
+      add_distinct(refined, std::move(q));
+    }
+    if (tried >= effort.min_squares && best_refined_inliers >= opt_.good_fraction * n) break;
+  }
+
+  // Full refinement of the best few, then the best's relabellings; sorted by cost.
+  std::sort(refined.begin(), refined.end(),
+            [](const RefineResult& a, const RefineResult& b) { return a.cost < b.cost; });
+  std::vector<RefineResult> full;
+  for (const RefineResult& q : refined) {
+    if (static_cast<int>(full.size()) >= effort.full_refine) break;
+    RefineResult f = refine_pose(index_, P, q.T_projector_viewer, opt_.refine);
+    if (f.ok) add_distinct(full, std::move(f));
+  }
+  std::sort(full.begin(), full.end(),
+            [](const RefineResult& a, const RefineResult& b) { return a.cost < b.cost; });
+  if (opt_.relabel_radius > 0 && !full.empty()) relabel_sweep(P, full);
+  return full;
+}
+
 void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
                                   std::vector<RefineResult>& full) const {
   const RefineResult b = full[0];
+  const int n = static_cast<int>(P.cols());
   const int rad = opt_.relabel_radius;
-  RefineOptions screen = opt_.refine;
-  screen.rounds = 0;  // match and cost only
-  std::vector<std::pair<double, Rigid>> cands;
+  const RefineOptions& ro = opt_.refine;
+  int matched = 0;
+  for (const int id : b.match) matched += id >= 0;
+  // A relabelling may lose a few dots (outliers b matched) but not push the patch off
+  // the lattice: then it is not an alternative explanation of the same dots.
+  const int keep = matched - std::max(2, matched / 20);
+  const double clip_half = 0.5 * ro.cost_clip * ro.cost_clip;
+  struct Candidate {
+    double cost;  // predicted Huber cost after one Gauss-Newton step, sigma^2
+    Rigid T;
+    std::vector<int> match;
+  };
+  std::vector<Candidate> cands;
+  std::vector<int> relabel(n);
   for (int tw = 0; tw < (index_.has_twin() ? 2 : 1); ++tw)
     for (int dr = -rad; dr <= rad; ++dr)
       for (int dc = -rad; dc <= rad; ++dc) {
@@ -296,36 +278,36 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
         // Rotation Q of the projector frame taking each matched ray onto its new label's ray.
         Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
         int count = 0;
-        for (const int id : b.match) {
+        for (int i = 0; i < n; ++i) {
+          relabel[i] = -1;
+          const int id = b.match[i];
           if (id < 0) continue;
           const int t1 = tw ? index_.twin_dot(id) : id;
           const int id2 = t1 < 0 ? -1 : index_.shifted_dot(t1, dc, dr);
           if (id2 < 0) continue;
+          relabel[i] = id2;
           C += index_.ray(id2) * index_.ray(id).transpose();
           ++count;
         }
-        if (count < 4) continue;
+        if (count < std::max(4, keep)) continue;
         const Eigen::JacobiSVD<Eigen::Matrix3d> svd(C, Eigen::ComputeFullU | Eigen::ComputeFullV);
         Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
         D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0 ? -1.0 : 1.0;
         const Eigen::Matrix3d Q = svd.matrixU() * D * svd.matrixV().transpose();
         const Rigid T{Q * b.T_projector_viewer.R, Q * b.T_projector_viewer.t};
-        cands.emplace_back(refine_pose(index_, P, T, screen).cost, T);
+        const double cost = gauss_newton_cost(index_, P, relabel, T, ro) + clip_half * (n - count);
+        cands.push_back({cost, T, relabel});
       }
+  // Only relabellings that the screen puts near b's own screened cost are refined.
+  const double limit = gauss_newton_cost(index_, P, b.match, b.T_projector_viewer, ro) +
+                       clip_half * (n - matched) + opt_.relabel_margin;
   const std::size_t k = std::min<std::size_t>(cands.size(), opt_.relabel_refine);
   std::partial_sort(cands.begin(), cands.begin() + k, cands.end(),
-                    [](const auto& a, const auto& c) { return a.first < c.first; });
-  for (std::size_t j = 0; j < k; ++j) {
-    RefineResult f = refine_pose(index_, P, cands[j].second, opt_.refine);
-    if (!f.ok) continue;
-    bool dup = false;
-    for (RefineResult& g : full)
-      if (same_pose(g.T_projector_viewer, f.T_projector_viewer, opt_.distinct_position,
-                    opt_.distinct_angle)) {
-        dup = true;
-        if (f.cost < g.cost) g = f;
-      }
-    if (!dup) full.push_back(std::move(f));
+                    [](const Candidate& a, const Candidate& c) { return a.cost < c.cost; });
+  for (std::size_t j = 0; j < k && cands[j].cost <= limit; ++j) {
+    const Rigid T = lm_refine(index_, P, cands[j].match, cands[j].T, ro.iterations, ro);
+    RefineResult f = refine_pose(index_, P, T, ro);
+    if (f.ok) add_distinct(full, std::move(f));
   }
   std::sort(full.begin(), full.end(),
             [](const RefineResult& a, const RefineResult& c) { return a.cost < c.cost; });

@@ -54,7 +54,7 @@ Lin linearise_point(const PatternIndex& index, const Eigen::Vector3d& p, int id,
   // Noise of p: sl^2 I + (sd^2 - sl^2) u u^T, carried through de/dp = dq R.
   const double sl = opt.pixel_sigma_rad * r;
   const double sd = opt.depth_sigma_const + opt.depth_sigma_rel * r;
-  const Eigen::Vector2d ju = dq * (T.R * (p / r));
+  const Eigen::Vector2d ju = dq * ((q - T.t) / r);  // R p / |p|
   Eigen::Matrix2d C = sl * sl * (dq * dq.transpose()) + (sd * sd - sl * sl) * (ju * ju.transpose());
   C.diagonal().array() += opt.floor_sigma_rad * opt.floor_sigma_rad;
   l.W = C.inverse();
@@ -94,6 +94,16 @@ double linearise(const PatternIndex& index, const Eigen::Matrix3Xd& points,
 
 }  // namespace
 
+double gauss_newton_cost(const PatternIndex& index, const Eigen::Matrix3Xd& points,
+                         const std::vector<int>& match, const Rigid& T, const RefineOptions& opt) {
+  Eigen::Matrix<double, 6, 6> H;
+  Eigen::Matrix<double, 6, 1> g;
+  const double c = linearise(index, points, match, T, opt, &H, &g);
+  H.diagonal().array() += 1e-9 * (H.diagonal().array() + 1e-12);
+  const double drop = 0.5 * g.dot(H.ldlt().solve(g));
+  return std::isfinite(drop) ? std::max(0.0, c - drop) : c;
+}
+
 double whitened_sq(const PatternIndex& index, const Eigen::Vector3d& p, int id, const Rigid& T,
                    const RefineOptions& opt) {
   const Lin l = linearise_point(index, p, id, T, opt, false);
@@ -120,7 +130,8 @@ Rigid lm_refine(const PatternIndex& index, const Eigen::Matrix3Xd& points,
       const Rigid Tn{dR * T.R, dR * T.t + d.tail<3>()};
       const double cn = linearise(index, points, match, Tn, opt, nullptr, nullptr);
       if (cn <= cost) {
-        const bool converged = cost - cn <= 1e-10 * cost || d.norm() < 1e-10;
+        // Converged: a relative decrease below 1e-6 moves the pose by far less than its noise.
+        const bool converged = cost - cn <= 1e-6 * cost || d.norm() < 1e-10;
         T = Tn;
         lambda = std::max(lambda * 0.3, 1e-9);
         cost = linearise(index, points, match, T, opt, &H, &g);
@@ -176,17 +187,6 @@ RefineResult refine_twin(const PatternIndex& index, const Eigen::Matrix3Xd& poin
   if (count < 4) return RefineResult{};
   const Rigid start{M * r.T_projector_viewer.R, M * r.T_projector_viewer.t};
   const Rigid T = lm_refine(index, points, relabel, start, 2 * opt.iterations, opt);
-  return refine_pose(index, points, T, opt);
-}
-
-RefineResult refine_shifted(const PatternIndex& index, const Eigen::Matrix3Xd& points,
-                            const RefineResult& r, int dc, int dr, const RefineOptions& opt) {
-  std::vector<int> relabel(r.match.size(), -1);
-  int count = 0;
-  for (std::size_t i = 0; i < r.match.size(); ++i)
-    if (r.match[i] >= 0 && (relabel[i] = index.shifted_dot(r.match[i], dc, dr)) >= 0) ++count;
-  if (count < 4) return RefineResult{};
-  const Rigid T = lm_refine(index, points, relabel, r.T_projector_viewer, 2 * opt.iterations, opt);
   return refine_pose(index, points, T, opt);
 }
 

@@ -68,6 +68,20 @@ pose::EstimatorOptions estimator_options(const py::object& options, std::string&
       o.refine.*member = x;
       o.quick.*member = x;
     };
+    // "fast_min_squares", "thorough_quick_refine", ...: a field of one search pass.
+    auto effort = [&](const char* prefix, pose::SearchEffort& e) {
+      const std::string p(prefix);
+      if (name.compare(0, p.size(), p) != 0) return false;
+      const std::string f = name.substr(p.size());
+      int* field = f == "min_squares"        ? &e.min_squares
+                   : f == "classes_expanded" ? &e.classes_expanded
+                   : f == "quick_refine"     ? &e.quick_refine
+                   : f == "full_refine"      ? &e.full_refine
+                                             : nullptr;
+      if (!field) return false;
+      *field = static_cast<int>(x);
+      return true;
+    };
     if (name == "min_points")
       o.min_points = static_cast<int>(x);
     else if (name == "min_inliers")
@@ -80,18 +94,20 @@ pose::EstimatorOptions estimator_options(const py::object& options, std::string&
       o.coarse_tolerance = x;
     else if (name == "max_squares")
       o.max_squares = static_cast<int>(x);
-    else if (name == "min_squares")
-      o.min_squares = static_cast<int>(x);
     else if (name == "good_fraction")
       o.good_fraction = x;
+    else if (name == "settled_cost")
+      o.settled_cost = x;
     else if (name == "use_symmetry")
       o.use_symmetry = x != 0.0;
-    else if (name == "classes_expanded")
-      o.classes_expanded = static_cast<int>(x);
-    else if (name == "quick_refine")
-      o.quick_refine = static_cast<int>(x);
-    else if (name == "full_refine")
-      o.full_refine = static_cast<int>(x);
+    else if (effort("fast_", o.fast) || effort("thorough_", o.thorough))
+      continue;
+    else if (name == "relabel_radius")
+      o.relabel_radius = static_cast<int>(x);
+    else if (name == "relabel_refine")
+      o.relabel_refine = static_cast<int>(x);
+    else if (name == "relabel_margin")
+      o.relabel_margin = x;
     else if (name == "quick_rounds")
       o.quick.rounds = static_cast<int>(x);
     else if (name == "quick_iterations")

@@ -22,7 +22,6 @@
 
 #include <Eigen/Core>
 #include <array>
-#include <unordered_map>
 #include <vector>
 
 #include "patterntrack/pattern_model.h"
@@ -74,8 +73,9 @@ class PatternIndex {
   // Dot dc columns and dr rows away from dot id in the pattern-wide lattice
   // (minigrids side by side), or -1: the relabelling of a lattice shift.
   int shifted_dot(int id, int dc, int dr) const {
-    const auto it = by_cell_.find(key(gcol_[id] + dc, grow_[id] + dr));
-    return it == by_cell_.end() ? -1 : it->second;
+    const int c = gcol_[id] + dc - col0_, r = grow_[id] + dr - row0_;
+    if (c < 0 || r < 0 || c >= lattice_w_ || r >= lattice_h_) return -1;
+    return lattice_[static_cast<std::size_t>(r) * lattice_w_ + c];
   }
   // Dot nearest to twin() * ray(id) (the label a dot takes in the twin), or -1.
   int twin_dot(int id) const { return twin_map_[id]; }
@@ -96,12 +96,10 @@ class PatternIndex {
   bool has_twin_ = false;
   Eigen::Matrix3d twin_ = Eigen::Matrix3d::Identity();
   std::vector<int> twin_map_;
-  static unsigned long long key(int c, int r) {
-    return (static_cast<unsigned long long>(static_cast<unsigned int>(c)) << 32) |
-           static_cast<unsigned int>(r);
-  }
   std::vector<int> gcol_, grow_;  // pattern-wide column and row of each dot
-  std::unordered_map<unsigned long long, int> by_cell_;
+  // Dense lattice: dot id at (column - col0_, row - row0_), -1 where there is none.
+  std::vector<int> lattice_;
+  int col0_ = 0, row0_ = 0, lattice_w_ = 0, lattice_h_ = 0;
 };
 
 }  // namespace pt::pose

@@ -37,6 +37,17 @@ inline RefineOptions quick_refine_options() {
   return o;
 }
 
+// How hard one search pass works: candidate squares tried at least (it stops
+// after that once a quick refinement explains good_fraction of the dots), (class,
+// ordering) pairs expanded to every member, distinct hypotheses per square given
+// a quick refinement, best quick results given the full refinement.
+struct SearchEffort {
+  int min_squares;
+  int classes_expanded;
+  int quick_refine;
+  int full_refine;
+};
+
 struct EstimatorOptions {
   int min_points = 5;                // fewer dots: ok = false without searching
   int min_inliers = 5;               // a pose must explain at least this many dots
@@ -45,18 +56,19 @@ struct EstimatorOptions {
   double coarse_fraction = 0.2;      // share of dots a coarse hypothesis must explain
   double coarse_tolerance = 0.35;    // pitch units, coarse scoring
   double max_fourth_angle = 0.35;    // pitch units, P4P fourth-corner gate
-  int max_squares = 16;              // candidate squares tried at most
-  int min_squares = 3;               // ... and at least (when there are that many)
-  double good_fraction = 0.85;       // stop once a refined pose explains this share of dots
+  int max_squares = 16;              // candidate squares tried at most per pass
+  double good_fraction = 0.85;       // a refined pose explaining this share of dots ...
+  double settled_cost = 6.0;         // ... at most this cost (sigma^2 per dot) ends the search
   bool use_symmetry = true;          // score square classes first (see above)
-  int classes_expanded = 10;         // (class, ordering) pairs expanded to all members
-  int quick_refine = 10;             // distinct hypotheses per square given a quick refinement
-  int full_refine = 3;               // best quick results given the full refinement
-  int shift_climbs = 2;              // hill-climbing steps over one-dot lattice shifts
-  int relabel_radius = 4;            // sweep: twin x lattice shifts up to this many dots
-  int relabel_refine = 3;            // ... best screened relabellings refined from scratch
-  double distinct_position = 0.02;   // metres: hypotheses closer than this and
-  double distinct_angle = 0.035;     // radians: ... this are the same solution
+  // The fast pass runs first; the thorough pass only when the fast one leaves the
+  // frame unsettled (see good_fraction, settled_cost), and both answers compete.
+  SearchEffort fast{1, 0, 3, 1};
+  SearchEffort thorough{3, 10, 10, 3};
+  int relabel_radius = 4;           // sweep: twin x lattice shifts up to this many dots
+  int relabel_refine = 3;           // ... best screened relabellings refined from scratch,
+  double relabel_margin = 20.0;     // ... if screened within this of the best (sigma^2 summed)
+  double distinct_position = 0.02;  // metres: hypotheses closer than this and
+  double distinct_angle = 0.035;    // radians: ... this are the same solution
   CandidateSquareOptions squares;
   RefineOptions refine;
   RefineOptions quick = quick_refine_options();  // per-square quick refinement
@@ -107,6 +119,13 @@ class PoseEstimator {
   // rotations of the projector (Kabsch on the relabelled rays), screened by cost;
   // the best few refined from scratch join `full`, which ends sorted by cost.
   void relabel_sweep(const Eigen::Matrix3Xd& points, std::vector<RefineResult>& full) const;
+  // One search pass over the candidate squares at `effort`: refined results, distinct
+  // poses, sorted by cost (counts go to est.squares_tried and est.hypotheses).
+  std::vector<RefineResult> search(const Eigen::Matrix3Xd& points,
+                                   const std::vector<std::array<int, 4>>& quads,
+                                   const SearchEffort& effort, PoseEstimate& est) const;
+  void add_distinct(std::vector<RefineResult>& full, RefineResult f) const;
+  int coarse_needed(int n) const;  // dots a coarse hypothesis must explain
 
   PatternIndex index_;
   EstimatorOptions opt_;

@@ -62,6 +62,13 @@ Rigid lm_refine(const PatternIndex& index, const Eigen::Matrix3Xd& points,
                 const std::vector<int>& match, const Rigid& T_projector_viewer, int iterations,
                 const RefineOptions& opt);
 
+// Huber cost (sigmas^2, summed over matched points) after one Gauss-Newton step
+// from T on the given matches, as the quadratic model predicts it: c - g^T H^-1 g / 2.
+// Screens many relabellings for the price of one linearisation each.
+double gauss_newton_cost(const PatternIndex& index, const Eigen::Matrix3Xd& points,
+                         const std::vector<int>& match, const Rigid& T_projector_viewer,
+                         const RefineOptions& opt);
+
 // Squared whitened residual (sigmas^2) of point p matched to model dot id.
 double whitened_sq(const PatternIndex& index, const Eigen::Vector3d& p, int id,
                    const Rigid& T_projector_viewer, const RefineOptions& opt);
@@ -74,10 +81,5 @@ RefineResult refine_pose(const PatternIndex& index, const Eigen::Matrix3Xd& poin
 // refine_pose. ok = false when the twin explains fewer than 4 dots.
 RefineResult refine_twin(const PatternIndex& index, const Eigen::Matrix3Xd& points,
                          const RefineResult& r, const RefineOptions& opt = {});
-
-// A refined result with its matches relabelled by a lattice shift of (dc, dr)
-// dots (index.shifted_dot), LM on those from r's pose, then refine_pose.
-RefineResult refine_shifted(const PatternIndex& index, const Eigen::Matrix3Xd& points,
-                            const RefineResult& r, int dc, int dr, const RefineOptions& opt = {});
 
 }  // namespace pt::pose
