@@ -55,9 +55,11 @@ struct TrackerOptions {
   double twin_settled = 60.0;  // sigma^2: stop weighing when the twin is worse by this
   double twin_recheck = 1.0;   // seconds before weighing a settled twin again
   // While tracking, a full search every research_period seconds; its answer replaces
-  // the track when it explains the frame better by research_margin (sigma^2 summed).
+  // the track when it explains the frame better by research_margin (sigma^2 summed;
+  // with 100 dots the difference of two hypotheses' sums scatters by about 20 from
+  // noise alone, so 40 asks for two of those).
   double research_period = 0.25;
-  double research_margin = 20.0;
+  double research_margin = 40.0;
   // Mean whitened cost per dot (sigma^2) above which a fast-path frame also searches:
   // a track locked on a wrong relabelling fits worse than this most of the time.
   double research_cost = 5.0;
