@@ -6,6 +6,15 @@
 #include <numeric>
 #include <stdexcept>
 
+// The pixel loops are written to auto-vectorise. On x86-64 they are also built
+// for AVX2 (unsigned 16-bit min/max and 32-bit multiplies in one instruction,
+// which baseline SSE2 lacks), picked at load time on CPUs that have it.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define PT_PIXEL_LOOPS __attribute__((target_clones("avx2", "default")))
+#else
+#define PT_PIXEL_LOOPS
+#endif
+
 namespace pt::fw {
 namespace {
 
@@ -103,7 +112,7 @@ void Detector::set_dark_frame(const ImageView& dark) {
   }
 }
 
-void Detector::load(const ImageView& im) {
+PT_PIXEL_LOOPS void Detector::load(const ImageView& im) {
   const std::size_t n = static_cast<std::size_t>(width_) * height_;
   work_.resize(n);
   const bool dark =
@@ -127,7 +136,7 @@ void Detector::load(const ImageView& im) {
   }
 }
 
-void Detector::smooth() {
+PT_PIXEL_LOOPS void Detector::smooth() {
   // S = K (x) K * work with integer weights summing to 16 (S in u12 / 16).
   //   binomial 3x3: [1 2 1] x [1 2 1]; box 3x3: [1 1 1] x [1 1 1] * 16/9 (rounded);
   //   box 5x5: [1 1 1 1 1]^2 * 16/25; none: 16 * work.
@@ -195,12 +204,13 @@ void Detector::smooth() {
   }
 }
 
-void Detector::open_background() {
-  // Grey opening (erosion then dilation) with a square of side k = 2R + 1, each
-  // done as a horizontal then a vertical running extremum; borders replicate.
-  // A running extremum over k samples by doubling: e_2p[i] = ext(e_p[i], e_p[i + p])
-  // spans 2p samples, and k = ext(e_p[i], e_p[i + k - p]) for the largest p <= k,
-  // so ~log2(k) + 1 operations per pixel and pass whatever R is.
+PT_PIXEL_LOOPS void Detector::open_background() {
+  // Grey opening (erosion then dilation) with a square of side k = 2R + 1; borders
+  // replicate. Each is separable and its two axes commute, so the order is: erode
+  // columns, then per row erode and dilate (in cache), then dilate columns.
+  // Rows: a running extremum over k samples by doubling: e_2p[i] = ext(e_p[i],
+  // e_p[i + p]) spans 2p samples, and k = ext(e_p[i], e_p[i + k - p]) for the
+  // largest p <= k, so ~log2(k) + 1 operations per pixel whatever R is.
   const int r = params_.background_radius;
   const int k = 2 * r + 1;
   int p_max = 1;
@@ -209,81 +219,61 @@ void Detector::open_background() {
   const std::size_t n = static_cast<std::size_t>(w) * h;
   back_.resize(n);
   tmp_.resize(n);
-  // Rows: a padded copy (r replicated samples each side) in ext_a_, doubled in place
-  // into ext_b_ and back.
+  // A padded copy (r replicated samples each side) in ext_a_, doubled into ext_b_ and back.
   ext_a_.resize(static_cast<std::size_t>(w + 2 * r));
   ext_b_.resize(ext_a_.size());
-  auto pass_h = [&](const std::vector<uint16_t>& in, std::vector<uint16_t>& out, bool take_min) {
+  ext_row_.resize(static_cast<std::size_t>(w));
+  auto row_ext = [&](const uint16_t* __restrict src, uint16_t* __restrict dst, bool take_min) {
     const int len = w + 2 * r;
-    for (int y = 0; y < h; ++y) {
-      const uint16_t* __restrict src = &in[static_cast<std::size_t>(y) * w];
-      uint16_t* __restrict dst = &out[static_cast<std::size_t>(y) * w];
-      uint16_t* a = ext_a_.data();
-      uint16_t* b = ext_b_.data();
-      std::fill(a, a + r, src[0]);
-      std::copy(src, src + w, a + r);
-      std::fill(a + r + w, a + len, src[w - 1]);
-      int span = len;  // valid samples of the current level
-      for (int p = 1; p < p_max; p *= 2) {
-        span -= p;
-        uint16_t* __restrict o = b;
-        const uint16_t* __restrict q = a;
-        if (take_min) {
-          for (int i = 0; i < span; ++i) o[i] = std::min(q[i], q[i + p]);
-        } else {
-          for (int i = 0; i < span; ++i) o[i] = std::max(q[i], q[i + p]);
-        }
-        std::swap(a, b);
-      }
-      const uint16_t* __restrict q = a;
-      const int off = k - p_max;
-      if (take_min) {
-        for (int x = 0; x < w; ++x) dst[x] = std::min(q[x], q[x + off]);
-      } else {
-        for (int x = 0; x < w; ++x) dst[x] = std::max(q[x], q[x + off]);
-      }
-    }
-  };
-  // Columns: the same doubling on whole rows; level rows j = 0 .. h + 2r - 1 stand for
-  // image rows j - r (clamped). Level 1 is the input itself, reached through row pointers.
-  ext_rows_.resize(static_cast<std::size_t>(h + 2 * r) * w);
-  ext_rows2_.resize(ext_rows_.size());
-  auto pass_v = [&](const std::vector<uint16_t>& in, std::vector<uint16_t>& out, bool take_min) {
-    auto ext_row = [take_min, w](const uint16_t* __restrict a, const uint16_t* __restrict b,
-                                 uint16_t* __restrict o) {
-      if (take_min) {
-        for (int x = 0; x < w; ++x) o[x] = std::min(a[x], b[x]);
-      } else {
-        for (int x = 0; x < w; ++x) o[x] = std::max(a[x], b[x]);
-      }
-    };
-    const int len = h + 2 * r;
-    auto in_row = [&](int j) {
-      return &in[static_cast<std::size_t>(std::clamp(j - r, 0, h - 1)) * w];
-    };
-    // Level 2 from the input rows (k >= 3, so p_max >= 2).
-    int span = len - 1;
-    uint16_t* a = ext_rows_.data();
-    uint16_t* b = ext_rows2_.data();
-    for (int j = 0; j < span; ++j)
-      ext_row(in_row(j), in_row(j + 1), a + static_cast<std::size_t>(j) * w);
-    for (int p = 2; p < p_max; p *= 2) {
+    uint16_t* a = ext_a_.data();
+    uint16_t* b = ext_b_.data();
+    std::fill(a, a + r, src[0]);
+    std::copy(src, src + w, a + r);
+    std::fill(a + r + w, a + len, src[w - 1]);
+    int span = len;  // valid samples of the current level
+    for (int p = 1; p < p_max; p *= 2) {
       span -= p;
-      for (int j = 0; j < span; ++j) {
-        ext_row(a + static_cast<std::size_t>(j) * w, a + static_cast<std::size_t>(j + p) * w,
-                b + static_cast<std::size_t>(j) * w);
+      uint16_t* __restrict o = b;
+      const uint16_t* __restrict q = a;
+      if (take_min) {
+        for (int i = 0; i < span; ++i) o[i] = std::min(q[i], q[i + p]);
+      } else {
+        for (int i = 0; i < span; ++i) o[i] = std::max(q[i], q[i + p]);
       }
       std::swap(a, b);
     }
+    const uint16_t* __restrict q = a;
     const int off = k - p_max;
-    for (int y = 0; y < h; ++y) {
-      ext_row(a + static_cast<std::size_t>(y) * w, a + static_cast<std::size_t>(y + off) * w,
-              &out[static_cast<std::size_t>(y) * w]);
+    if (take_min) {
+      for (int x = 0; x < w; ++x) dst[x] = std::min(q[x], q[x + off]);
+    } else {
+      for (int x = 0; x < w; ++x) dst[x] = std::max(q[x], q[x + off]);
     }
   };
-  pass_h(smooth_, tmp_, true);
-  pass_v(tmp_, back_, true);
-  pass_h(back_, tmp_, false);
+  // Columns: the 2R + 1 rows around each row (clamped) folded into it; the
+  // rows in reach stay in cache, so this beats doubling whole rows.
+  auto pass_v = [&](const std::vector<uint16_t>& in, std::vector<uint16_t>& out, bool take_min) {
+    for (int y = 0; y < h; ++y) {
+      uint16_t* __restrict dst = &out[static_cast<std::size_t>(y) * w];
+      const uint16_t* __restrict src = &in[static_cast<std::size_t>(y) * w];
+      std::copy(src, src + w, dst);
+      for (int i = 1; i <= r; ++i) {
+        const uint16_t* __restrict a = &in[static_cast<std::size_t>(std::max(y - i, 0)) * w];
+        const uint16_t* __restrict b = &in[static_cast<std::size_t>(std::min(y + i, h - 1)) * w];
+        if (take_min) {
+          for (int x = 0; x < w; ++x) dst[x] = std::min(dst[x], std::min(a[x], b[x]));
+        } else {
+          for (int x = 0; x < w; ++x) dst[x] = std::max(dst[x], std::max(a[x], b[x]));
+        }
+      }
+    }
+  };
+  pass_v(smooth_, back_, true);
+  for (int y = 0; y < h; ++y) {
+    const std::size_t row = static_cast<std::size_t>(y) * w;
+    row_ext(&back_[row], ext_row_.data(), true);
+    row_ext(ext_row_.data(), &tmp_[row], false);
+  }
   pass_v(tmp_, back_, false);
   // Box mean of side 2b + 1 over the opening (rows, then columns; borders replicate).
   const int b = params_.background_smooth;
@@ -316,27 +306,22 @@ void Detector::open_background() {
   }
 }
 
-int32_t Detector::median_of_samples() {
+int32_t Detector::median_of_samples(const int32_t* v, int n, int32_t lo, int32_t hi) {
   // The element of rank n / 2 (what nth_element gives) by one radix step: a
-  // histogram of the top bits of (v - min) finds the bin holding that rank,
+  // histogram of the top bits of (v - lo) finds the bin holding that rank,
   // then only that bin's few samples are ordered. No data-dependent branches
   // over the whole tile (nth_element's partitions mispredict on noise).
-  int32_t lo = samples_[0], hi = samples_[0];
-  for (int32_t v : samples_) {
-    lo = std::min(lo, v);
-    hi = std::max(hi, v);
-  }
   const uint32_t range = static_cast<uint32_t>(hi - lo);
   int shift = 0;
   while ((range >> shift) >= 256u) ++shift;
   uint32_t count[256] = {0};
-  for (int32_t v : samples_) ++count[static_cast<uint32_t>(v - lo) >> shift];
-  std::size_t rank = samples_.size() / 2;
+  for (int k = 0; k < n; ++k) ++count[static_cast<uint32_t>(v[k] - lo) >> shift];
+  std::size_t rank = static_cast<std::size_t>(n / 2);
   uint32_t bin = 0;
   while (rank >= count[bin]) rank -= count[bin++];
   bin_.clear();
-  for (int32_t v : samples_) {
-    if ((static_cast<uint32_t>(v - lo) >> shift) == bin) bin_.push_back(v);
+  for (int k = 0; k < n; ++k) {
+    if ((static_cast<uint32_t>(v[k] - lo) >> shift) == bin) bin_.push_back(v[k]);
   }
   std::nth_element(bin_.begin(), bin_.begin() + static_cast<std::ptrdiff_t>(rank), bin_.end());
   return bin_[rank];
@@ -349,37 +334,46 @@ void Detector::tile_statistics() {
   tile_bg_.assign(static_cast<std::size_t>(gx_) * gy_, 0);
   tile_thr_.assign(tile_bg_.size(), 0);
   tile_sigma_.assign(tile_bg_.size(), 0);
+  // Samples per tile: every other row, every 4th column (staggered by 2).
+  samples_.resize(static_cast<std::size_t>((t + 1) / 2) * ((t + 3) / 4) + 1);
   // Noise floor in S units (u12 / 16).
   const float floor_sigma = static_cast<float>(params_.noise_floor_dn) / scale8_ * 16.0f;
   for (int ty = 0; ty < gy_; ++ty) {
     for (int tx = 0; tx < gx_; ++tx) {
-      samples_.clear();
+      int32_t* const smp = samples_.data();
+      int n = 0;
+      int32_t lo = 0, hi = 0;
+      int64_t s1 = 0, s2 = 0;  // sums of v and v^2 (exact: |v| < 2^16, n < 2^16)
       const int y1 = std::min(height_, (ty + 1) * t), x1 = std::min(width_, (tx + 1) * t);
       for (int y = ty * t; y < y1; y += 2) {
-        const std::size_t row = static_cast<std::size_t>(y) * width_;
+        const uint16_t* sm = &smooth_[static_cast<std::size_t>(y) * width_];
+        const uint16_t* bk = &back_[static_cast<std::size_t>(y) * width_];
         for (int x = tx * t + (y & 2); x < x1; x += 4) {
-          samples_.push_back(static_cast<int32_t>(smooth_[row + x]) - back_[row + x]);
+          smp[n++] = static_cast<int32_t>(sm[x]) - bk[x];
         }
       }
-      if (samples_.empty()) samples_.push_back(0);
-      // Offset: median; noise: standard deviation clipped at 3 sigma, twice.
-      const float median = static_cast<float>(median_of_samples());
-      int64_t s1 = 0, s2 = 0;
-      for (int32_t v : samples_) {
+      if (n == 0) smp[n++] = 0;
+      lo = hi = smp[0];
+      for (int k = 0; k < n; ++k) {
+        const int32_t v = smp[k];
+        lo = std::min(lo, v);
+        hi = std::max(hi, v);
         s1 += v;
         s2 += static_cast<int64_t>(v) * v;
       }
-      double centre = static_cast<double>(s1) / samples_.size();
-      double sd =
-          std::sqrt(std::max(0.0, static_cast<double>(s2) / samples_.size() - centre * centre));
+      // Offset: median; noise: standard deviation clipped at 3 sigma, twice.
+      const float median = static_cast<float>(median_of_samples(smp, n, lo, hi));
+      double centre = static_cast<double>(s1) / n;
+      double sd = std::sqrt(std::max(0.0, static_cast<double>(s2) / n - centre * centre));
       centre = median;
       for (int it = 0; it < 2; ++it) {
-        const int lo = static_cast<int>(std::ceil(centre - 3.0 * sd));
-        const int hi = static_cast<int>(std::floor(centre + 3.0 * sd));
+        const int clip_lo = static_cast<int>(std::ceil(centre - 3.0 * sd));
+        const int clip_hi = static_cast<int>(std::floor(centre + 3.0 * sd));
         s1 = s2 = 0;
         int64_t cnt = 0;
-        for (int32_t v : samples_) {
-          if (v >= lo && v <= hi) {
+        for (int k = 0; k < n; ++k) {
+          const int32_t v = smp[k];
+          if (v >= clip_lo && v <= clip_hi) {
             s1 += v;
             s2 += static_cast<int64_t>(v) * v;
             ++cnt;
@@ -425,7 +419,7 @@ int Detector::find(int i) {
   return i;
 }
 
-void Detector::label() {
+PT_PIXEL_LOOPS void Detector::label() {
   runs_.clear();
   mask_.assign(static_cast<std::size_t>(width_) + 8, 0);
   int prev_begin = 0, prev_end = 0;  // runs of the previous row

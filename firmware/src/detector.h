@@ -82,7 +82,8 @@ class Detector {
   void smooth();
   void open_background();
   void tile_statistics();
-  int32_t median_of_samples();  // of samples_ (not empty)
+  int32_t median_of_samples(const int32_t* v, int n, int32_t lo,
+                            int32_t hi);  // n >= 1, lo/hi: min/max
   void label();
   int find(int i);
 
@@ -94,13 +95,13 @@ class Detector {
   std::vector<uint16_t> dark_;  // u12
   int dark_w_ = 0, dark_h_ = 0;
   int dark_bits_ = 0;
-  std::vector<uint16_t> work_;                  // input (minus dark + pedestal), u12
-  std::vector<uint16_t> tmp_;                   // separable-filter scratch
-  std::vector<uint16_t> smooth_;                // detection image S, u12 / 16
-  std::vector<uint16_t> back_;                  // opening of S, u12 / 16
-  std::vector<uint16_t> ext_a_, ext_b_;         // running-extremum levels of one padded row
-  std::vector<uint16_t> ext_rows_, ext_rows2_;  // running-extremum levels of padded rows
-  std::vector<uint8_t> mask_;  // one row of the threshold mask, 8 zero bytes of padding
+  std::vector<uint16_t> work_;           // input (minus dark + pedestal), u12
+  std::vector<uint16_t> tmp_;            // separable-filter scratch
+  std::vector<uint16_t> smooth_;         // detection image S, u12 / 16
+  std::vector<uint16_t> back_;           // opening of S, u12 / 16
+  std::vector<uint16_t> ext_a_, ext_b_;  // running-extremum levels of one padded row
+  std::vector<uint16_t> ext_row_;        // one row between erosion and dilation
+  std::vector<uint8_t> mask_;            // one row of the threshold mask, 8 zero bytes of padding
   // Tile grid and per-tile-row horizontally interpolated background / threshold / noise.
   int gx_ = 0, gy_ = 0;
   std::vector<float> tile_bg_, tile_thr_, tile_sigma_;
