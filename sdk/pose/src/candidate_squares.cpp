@@ -14,17 +14,21 @@ std::vector<std::array<int, 4>> candidate_squares(const Eigen::Matrix3Xd& P,
   if (n < 4) return out;
   const int k = std::min(opt.neighbours, n - 1);
 
-  // k nearest neighbours of every dot (brute force; N is a few hundred at most).
-  std::vector<int> knn(static_cast<std::size_t>(n) * k);
+  // k nearest neighbours of a dot (brute force; N is a few hundred at most), found on
+  // first use: the search visits only the dots near the centre and their neighbours.
+  std::vector<int> knn(static_cast<std::size_t>(n) * k, -1);
   std::vector<std::pair<double, int>> buf(n);
-  for (int i = 0; i < n; ++i) {
-    int m = 0;
-    for (int j = 0; j < n; ++j)
-      if (j != i) buf[m++] = {(P.col(j) - P.col(i)).squaredNorm(), j};
-    std::partial_sort(buf.begin(), buf.begin() + k, buf.begin() + m);
-    for (int a = 0; a < k; ++a) knn[static_cast<std::size_t>(i) * k + a] = buf[a].second;
-  }
-  auto nbr = [&](int i, int a) { return knn[static_cast<std::size_t>(i) * k + a]; };
+  auto nbr = [&](int i, int a) {
+    int* row = &knn[static_cast<std::size_t>(i) * k];
+    if (row[0] < 0) {
+      int m = 0;
+      for (int j = 0; j < n; ++j)
+        if (j != i) buf[m++] = {(P.col(j) - P.col(i)).squaredNorm(), j};
+      std::partial_sort(buf.begin(), buf.begin() + k, buf.begin() + m);
+      for (int b = 0; b < k; ++b) row[b] = buf[b].second;
+    }
+    return row[a];
+  };
 
   // Visit dots from the centroid outwards.
   const Eigen::Vector3d centroid = P.rowwise().mean();
@@ -39,6 +43,7 @@ std::vector<std::array<int, 4>> candidate_squares(const Eigen::Matrix3Xd& P,
 
   for (const auto& [dist2, i] : order) {
     (void)dist2;
+    if (found.size() >= opt.max_candidates) break;  // enough from the dots nearest the centre
     const Eigen::Vector3d pi = P.col(i);
     for (int a = 0; a < k; ++a) {
       for (int b = a + 1; b < k; ++b) {

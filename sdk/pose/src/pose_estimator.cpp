@@ -188,12 +188,14 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
         CoarseScore score;
       };
       std::vector<Pair> pairs;
+      int most = 0;  // inliers of the best so far: far weaker ones are not worth finishing
       for (int ci = 0; ci < static_cast<int>(classes.size()); ++ci)
         for (int o = 0; o < 4; ++o) {
           Hypothesis h;
-          if (try_square(quad, classes[ci][0], o, needed0, h)) {
+          if (try_square(quad, classes[ci][0], o, std::max(needed0, most / 2), h)) {
             pairs.push_back({ci, o, h.score});
             pool.push_back(h);
+            most = std::max(most, h.score.inliers);
           }
         }
       std::sort(pairs.begin(), pairs.end(),

@@ -55,7 +55,9 @@ Lin linearise_point(const PatternIndex& index, const Eigen::Vector3d& p, int id,
   const double sl = opt.pixel_sigma_rad * r;
   const double sd = opt.depth_sigma_const + opt.depth_sigma_rel * r;
   const Eigen::Vector2d ju = dq * ((q - T.t) / r);  // R p / |p|
-  Eigen::Matrix2d C = sl * sl * (dq * dq.transpose()) + (sd * sd - sl * sl) * (ju * ju.transpose());
+  // dq dq^T = (I - e e^T) / |q|^2, as B B^T = I and B b = e.
+  const Eigen::Matrix2d dqdq = (Eigen::Matrix2d::Identity() - l.e * l.e.transpose()) / (qn * qn);
+  Eigen::Matrix2d C = sl * sl * dqdq + (sd * sd - sl * sl) * (ju * ju.transpose());
   C.diagonal().array() += opt.floor_sigma_rad * opt.floor_sigma_rad;
   l.W = C.inverse();
   if (jacobian) {
@@ -116,8 +118,8 @@ Rigid lm_refine(const PatternIndex& index, const Eigen::Matrix3Xd& points,
                 const RefineOptions& opt) {
   Rigid T = T0;
   double lambda = 1e-4;
-  Eigen::Matrix<double, 6, 6> H;
-  Eigen::Matrix<double, 6, 1> g;
+  Eigen::Matrix<double, 6, 6> H, Hn;
+  Eigen::Matrix<double, 6, 1> g, gn;
   double cost = linearise(index, points, match, T, opt, &H, &g);
   for (int it = 0; it < iterations; ++it) {
     bool improved = false;
@@ -128,13 +130,16 @@ Rigid lm_refine(const PatternIndex& index, const Eigen::Matrix3Xd& points,
       if (!d.allFinite()) return T;
       const Eigen::Matrix3d dR = so3_exp(d.head<3>());
       const Rigid Tn{dR * T.R, dR * T.t + d.tail<3>()};
-      const double cn = linearise(index, points, match, Tn, opt, nullptr, nullptr);
+      // The trial is linearised in full: most steps are accepted, and then H and g are ready.
+      const double cn = linearise(index, points, match, Tn, opt, &Hn, &gn);
       if (cn <= cost) {
         // Converged: a relative decrease below 1e-6 moves the pose by far less than its noise.
         const bool converged = cost - cn <= 1e-6 * cost || d.norm() < 1e-10;
         T = Tn;
         lambda = std::max(lambda * 0.3, 1e-9);
-        cost = linearise(index, points, match, T, opt, &H, &g);
+        cost = cn;
+        H = Hn;
+        g = gn;
         improved = true;
         if (converged) return T;
       } else {

@@ -9,8 +9,10 @@
 // and no dot sits at its centre (which rejects rhombi of lattice diagonals).
 // Corners are wound so that cross(c1 - c0, c3 - c0) points away from the
 // viewer, the winding of the model's squares (TL, TR, BR, BL) as seen from any
-// device on the lit side. Candidates are ordered from the centre of the dot
-// cloud outwards (the greedy-from-the-centre order) and contain no duplicates.
+// device on the lit side. Dots are visited from the centre of the dot cloud
+// outwards until max_candidates are found; candidates are ordered by the
+// distance of their centre from the cloud's (the greedy-from-the-centre order)
+// and contain no duplicates.
 #pragma once
 
 #include <Eigen/Core>

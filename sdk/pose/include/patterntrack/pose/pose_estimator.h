@@ -62,7 +62,7 @@ struct EstimatorOptions {
   bool use_symmetry = true;          // score square classes first (see above)
   // The fast pass runs first; the thorough pass only when the fast one leaves the
   // frame unsettled (see good_fraction, settled_cost), and both answers compete.
-  SearchEffort fast{1, 0, 3, 1};
+  SearchEffort fast{1, 0, 2, 1};
   SearchEffort thorough{3, 10, 10, 3};
   int relabel_radius = 4;           // sweep: twin x lattice shifts up to this many dots
   int relabel_refine = 3;           // ... best screened relabellings refined from scratch,
