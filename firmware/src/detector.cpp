@@ -392,23 +392,22 @@ void Detector::tile_statistics() {
                                    : static_cast<float>(params_.threshold_sigma) * sigma);
     }
   }
-  // Horizontal interpolation once per tile row.
-  bg_h_.resize(static_cast<std::size_t>(gy_) * width_);
-  thr_h_.resize(bg_h_.size());
-  sigma_h_.resize(bg_h_.size());
-  thr_q_.resize(bg_h_.size());
+  // The threshold interpolated along x once per tile row, rounded down (label()
+  // interpolates between tile rows); background and noise only where blobs are.
+  thr_q_.resize(static_cast<std::size_t>(gy_) * width_);
   for (int ty = 0; ty < gy_; ++ty) {
-    const std::size_t base = static_cast<std::size_t>(ty) * gx_;
     for (int x = 0; x < width_; ++x) {
-      const float wx = col_w_[x];
-      const std::size_t a = base + col_i0_[x], b = base + col_i1_[x];
-      const std::size_t o = static_cast<std::size_t>(ty) * width_ + x;
-      bg_h_[o] = tile_bg_[a] + wx * (tile_bg_[b] - tile_bg_[a]);
-      thr_h_[o] = tile_thr_[a] + wx * (tile_thr_[b] - tile_thr_[a]);
-      sigma_h_[o] = tile_sigma_[a] + wx * (tile_sigma_[b] - tile_sigma_[a]);
-      thr_q_[o] = static_cast<int32_t>(std::clamp(std::floor(thr_h_[o]), -65535.0f, 65535.0f));
+      const float thr = along_x(tile_thr_, ty, x);
+      thr_q_[static_cast<std::size_t>(ty) * width_ + x] =
+          static_cast<int32_t>(std::clamp(std::floor(thr), -65535.0f, 65535.0f));
     }
   }
+}
+
+float Detector::along_x(const std::vector<float>& tiles, int ty, int x) const {
+  const std::size_t base = static_cast<std::size_t>(ty) * gx_;
+  const float a = tiles[base + col_i0_[x]], b = tiles[base + col_i1_[x]];
+  return a + col_w_[x] * (b - a);
 }
 
 int Detector::find(int i) {
@@ -495,10 +494,7 @@ void Detector::detect(const ImageView& image, std::vector<Detection>* out, bool*
     Blob& b = blobs[find(i)];
     const int y = run.y;
     const float wy = row_w_[y];
-    const float* ba = &bg_h_[static_cast<std::size_t>(row_i0_[y]) * width_];
-    const float* bb = &bg_h_[static_cast<std::size_t>(row_i1_[y]) * width_];
-    const float* sa = &sigma_h_[static_cast<std::size_t>(row_i0_[y]) * width_];
-    const float* sb = &sigma_h_[static_cast<std::size_t>(row_i1_[y]) * width_];
+    const int ta = row_i0_[y], tb = row_i1_[y];
     const uint16_t* w = &work_[static_cast<std::size_t>(y) * width_];
     const uint16_t* bk = &back_[static_cast<std::size_t>(y) * width_];
     if (!b.used) {
@@ -509,11 +505,13 @@ void Detector::detect(const ImageView& image, std::vector<Detection>* out, bool*
     if (y == 0 || y == height_ - 1 || run.x0 == 0 || run.x1 == width_ - 1) b.border = true;
     for (int x = run.x0; x <= run.x1; ++x) {
       // Background under the dot, u12: (opening + residual offset) / 16.
-      const float bg = (static_cast<float>(bk[x]) + ba[x] + wy * (bb[x] - ba[x])) * (1.0f / 16);
+      const float ba = along_x(tile_bg_, ta, x), bb = along_x(tile_bg_, tb, x);
+      const float bg = (static_cast<float>(bk[x]) + ba + wy * (bb - ba)) * (1.0f / 16);
       const float v = static_cast<float>(w[x]) - bg;
       if (v > b.peak) {
+        const float sa = along_x(tile_sigma_, ta, x), sb = along_x(tile_sigma_, tb, x);
         b.peak = v;
-        b.peak_sigma = (sa[x] + wy * (sb[x] - sa[x])) * (1.0f / 16);
+        b.peak_sigma = (sa + wy * (sb - sa)) * (1.0f / 16);
       }
       if (image.at(x, y) >= full_scale) b.saturated = true;
       ++b.area;

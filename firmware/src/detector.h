@@ -82,6 +82,8 @@ class Detector {
   void smooth();
   void open_background();
   void tile_statistics();
+  // Value of tile row ty at column x, interpolated between tile centres.
+  float along_x(const std::vector<float>& tiles, int ty, int x) const;
   int32_t median_of_samples(const int32_t* v, int n, int32_t lo,
                             int32_t hi);  // n >= 1, lo/hi: min/max
   void label();
@@ -102,15 +104,15 @@ class Detector {
   std::vector<uint16_t> ext_a_, ext_b_;  // running-extremum levels of one padded row
   std::vector<uint16_t> ext_row_;        // one row between erosion and dilation
   std::vector<uint8_t> mask_;            // one row of the threshold mask, 8 zero bytes of padding
-  // Tile grid and per-tile-row horizontally interpolated background / threshold / noise.
+  // Tile grid: per-tile background offset, threshold and noise, interpolation weights.
   int gx_ = 0, gy_ = 0;
   std::vector<float> tile_bg_, tile_thr_, tile_sigma_;
   std::vector<int> col_i0_, col_i1_;
   std::vector<float> col_w_;
   std::vector<int> row_i0_, row_i1_;
   std::vector<float> row_w_;
-  std::vector<float> bg_h_, thr_h_, sigma_h_;  // gy_ x width_
-  std::vector<int32_t> thr_q_;                 // thr_h_ rounded down, S units
+  std::vector<int32_t>
+      thr_q_;  // threshold per tile row, interpolated along x, rounded down, S units
   std::vector<int32_t> samples_;
   std::vector<int32_t> bin_;  // samples of the median's histogram bin
   std::vector<Run> runs_;
