@@ -51,6 +51,7 @@ SUPERFRAME_HZ = 30.0  # each peer is seen this often
 MAX_DEVICES = 8
 MAX_SCHEDULE_SUPERFRAMES = 40
 DEVICE_ID_BASE = 0x5054_0000_0000_0100  # module ids of the demo's devices
+BENCH_MODULE_NICE = 10  # --bench: modules run below the host's priority
 
 
 def device_name(i: int) -> str:
@@ -310,12 +311,17 @@ class Host:
                 self.sock.settimeout(max(deadline - time.monotonic(), 1e-4))
 
 
+def lifted_points(frame) -> np.ndarray:
+    """The lifted 3D points (M, 3) of a decoded dot frame, metres, module camera frame."""
+    pts = np.asarray(frame.points, dtype=np.float64).reshape(-1, 3)
+    return pts[(np.asarray(frame.quality).reshape(-1) & 1).astype(bool)]
+
+
 def dots_of(frame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(pixels (N, 2), intensity (N,), lifted points (M, 3)) of a decoded dot frame."""
     uv = np.asarray(frame.pixels, dtype=np.float64).reshape(-1, 2)
-    pts = np.asarray(frame.points, dtype=np.float64).reshape(-1, 3)
-    lifted = (np.asarray(frame.quality).reshape(-1) & 1).astype(bool)
-    return uv, np.asarray(frame.intensity, dtype=np.float64).reshape(-1), pts[lifted]
+    inten = np.asarray(frame.intensity, dtype=np.float64).reshape(-1)
+    return uv, inten, lifted_points(frame)
 
 
 # ---------------------------------------------------------------------------
@@ -409,14 +415,18 @@ class Demo:
                     f"{p.returncode}: {' '.join(tail) or 'no log'}"
                 )
 
-    def start_modules(self, streams: dict[int, Path], fps: dict[int, float], live: bool):
+    def start_modules(
+        self, streams: dict[int, Path], fps: dict[int, float], live: bool, niceness: int = 0
+    ):
+        """niceness > 0 runs the modules at that lower priority (`nice`)."""
         from . import modules
 
         procs = {}
         for i, folder in streams.items():
             cfg = self.module_config(i, folder, fps[i])
             source = f"sim:{folder}" if live else f"file:{folder}"
-            argv = [
+            argv = ["nice", "-n", str(niceness)] if niceness > 0 else []
+            argv += [
                 str(self.firmware),
                 "--source",
                 source,
@@ -548,6 +558,7 @@ class Demo:
         from patterntrack.capture import Capture, truth_peers
 
         from . import modules
+        from .eval import rotation_angle
 
         n_sf = int(round(self.args.seconds * SUPERFRAME_HZ))
         t_off = 2.0  # scene time after the schedule phase
@@ -580,12 +591,13 @@ class Demo:
         render_all(jobs, self.args.jobs)
         print(f"  rendered in {time.monotonic() - t0:.1f} s", flush=True)
         # truth per module frame
+        # Truth per module frame, from each frame's metadata alone (no image decoding).
         truth = {}
         for m, folder in streams.items():
-            cap = Capture(folder)
             truth[m] = []
-            for fr in cap:
-                peers = [p for p in truth_peers(fr.meta) if p.role == "peer"]
+            for i in Capture(folder).indices:
+                meta = json.loads((folder / "frames" / f"{i:06d}.json").read_text())
+                peers = [p for p in truth_peers(meta) if p.role == "peer"]
                 truth[m].append(peers[0] if peers else None)
         model = pt.PatternModel.builtin("iphone-lidar")
         pairs = {
@@ -601,7 +613,12 @@ class Demo:
         self.greeted.clear()
         if self.nice:  # after rendering: the host and the modules it starts (inherited)
             os.setpriority(os.PRIO_PROCESS, 0, os.getpriority(os.PRIO_PROCESS, 0) + self.nice)
-        procs = self.start_modules(streams, fps, live=True)
+        # Unpaced (bench), 8 busy module processes would take the host's fair share
+        # of the CPU and frames would queue in its socket for seconds; on hardware
+        # every module has its own CPU. The modules yield to the host instead.
+        procs = self.start_modules(
+            streams, fps, live=True, niceness=BENCH_MODULE_NICE if bench else 0
+        )
         start = time.monotonic()
         received = 0
         last_sync = 0.0
@@ -625,7 +642,7 @@ class Demo:
                     c = caps[m][seq]
                     peer = c.emitters[0]
                     pr = pairs[(m, peer)]
-                    _, _, pts = dots_of(fr)
+                    pts = lifted_points(fr)
                     est = pr.tracker.update(pts, c.time_s) if len(pts) else None
                     t_pose = time.monotonic_ns()
                     pr.host_s.append((t_pose - t_rx) * 1e-9)
@@ -641,8 +658,6 @@ class Demo:
                     pr.true.append(tr.t if tr is not None else np.full(3, np.nan))
                     pr.est.append(np.asarray(est.t) if ok else np.full(3, np.nan))
                     if ok:
-                        from .eval import rotation_angle
-
                         pr.pos_err.append(float(np.linalg.norm(np.asarray(est.t) - tr.t)))
                         pr.ang_err.append(rotation_angle(np.asarray(est.R), tr.R))
                     else:

@@ -118,3 +118,20 @@ def test_short_demo_end_to_end_leaves_nothing_running(tmp_path):
     # No patterntrackd left behind (the children were this test's grandchildren).
     ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
     assert "patterntrack-demo-" not in ps
+
+
+@pytest.mark.skipif(not FIRMWARE.is_file(), reason="needs the release build of patterntrackd")
+def test_bench_reports_throughput_against_real_time(tmp_path):
+    # Unpaced modules (decoding their folders ahead, below the host's priority).
+    out = tmp_path / "bench"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    cmd = [sys.executable, "-m", "patterntrack_cli.cli", "demo", "--seconds", "0.5", "--bench"]
+    cmd += ["--out", str(out), "--firmware", str(FIRMWARE)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert "frames/s in all" in r.stdout and "slowest peer" in r.stdout
+    bench = json.loads((out / "summary.json").read_text())["bench"]
+    assert bench["needed_frames_per_s"] == 60  # 30 FPS x 2 modules x 1 peer each
+    assert bench["frames"] == 30  # 15 superframes, each module sees its peer once in each
+    assert bench["frames_per_s"] > 0 and bench["slowest_peer_fps"] > 0
+    assert "latency (module exposure timestamp -> pose on host" in r.stdout
