@@ -108,6 +108,10 @@ pose::EstimatorOptions estimator_options(const py::object& options, std::string&
       o.relabel_refine = static_cast<int>(x);
     else if (name == "relabel_margin")
       o.relabel_margin = x;
+    else if (name == "refine_rounds")
+      o.refine.rounds = static_cast<int>(x);
+    else if (name == "refine_iterations")
+      o.refine.iterations = static_cast<int>(x);
     else if (name == "quick_rounds")
       o.quick.rounds = static_cast<int>(x);
     else if (name == "quick_iterations")

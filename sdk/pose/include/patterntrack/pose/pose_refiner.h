@@ -27,7 +27,7 @@
 namespace pt::pose {
 
 struct RefineOptions {
-  int rounds = 3;                      // match + LM rounds
+  int rounds = 2;                      // match + LM rounds
   int iterations = 6;                  // LM iterations per round
   double match_tolerance_first = 0.4;  // pitch units, first round
   double match_tolerance = 0.3;        // pitch units, later rounds and the final match
