@@ -311,6 +311,58 @@ class Host:
                 self.sock.settimeout(max(deadline - time.monotonic(), 1e-4))
 
 
+def process_cpu_s(pid: int) -> float | None:
+    """User + system CPU time (s) of a process, from /proc (an exited process not
+    yet reaped still reports its total); None when it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class CpuMeter:
+    """CPU time per dot frame of the modules and of the host, counted from each
+    module's first dot frame (so its start-up and decode-ahead are left out)."""
+
+    def __init__(self, procs: dict):
+        self.procs = procs
+        self.first: dict[int, float] = {}  # module -> its CPU s at its first frame
+        self.last: dict[int, float] = {}
+        self.frames: dict[int, int] = {}  # frames after the first
+        self.host0: float | None = None  # host CPU s at the first frame
+        self.host_frames0 = 0  # frames received by then
+
+    def on_frame(self, m: int, received: int) -> None:
+        if self.host0 is None:
+            self.host0 = time.process_time()
+            self.host_frames0 = received
+        if m in self.first:
+            self.frames[m] += 1
+            return
+        cpu = process_cpu_s(self.procs[m].pid)
+        if cpu is not None:
+            self.first[m] = self.last[m] = cpu
+            self.frames[m] = 0
+
+    def sample(self) -> None:
+        """Before the modules are polled (reaped): the last reading of each."""
+        for m in self.first:
+            cpu = process_cpu_s(self.procs[m].pid)
+            if cpu is not None:
+                self.last[m] = cpu
+
+    def per_frame_ms(self, received: int) -> tuple[float, float]:
+        n = sum(self.frames.values())
+        mod = sum(self.last[m] - self.first[m] for m in self.first)
+        host_n = received - self.host_frames0
+        host = time.process_time() - self.host0 if self.host0 is not None else math.nan
+        return (
+            1e3 * mod / n if n > 0 else math.nan,
+            1e3 * host / host_n if host_n > 0 else math.nan,
+        )
+
+
 def lifted_points(frame) -> np.ndarray:
     """The lifted 3D points (M, 3) of a decoded dot frame, metres, module camera frame."""
     pts = np.asarray(frame.points, dtype=np.float64).reshape(-1, 3)
@@ -625,8 +677,10 @@ class Demo:
         last_draw = 0.0
         timeout = 30 + 3 * self.args.seconds
         drained = False
+        cpu = CpuMeter(procs)
         try:
             while time.monotonic() - start < timeout:
+                cpu.sample()
                 alive = any(p.poll() is None for p in procs.values())
                 self.check_modules(procs)
                 now = time.monotonic()
@@ -647,6 +701,7 @@ class Demo:
                     t_pose = time.monotonic_ns()
                     pr.host_s.append((t_pose - t_rx) * 1e-9)
                     received += 1
+                    cpu.on_frame(m, received)
                     tr = truth[m][seq]
                     pr.times.append(c.time_s - t_off)
                     pr.arrivals.append(t_rx * 1e-9)
@@ -674,12 +729,15 @@ class Demo:
         finally:
             for p in procs.values():
                 modules.stop(p)
+        module_ms, host_ms = cpu.per_frame_ms(received)
         return {
             "pairs": pairs,
             "received": received,
             "total": total,
             "elapsed": time.monotonic() - start,
             "rate": rate,
+            "module_cpu_ms": module_ms,
+            "host_cpu_ms": host_ms,
         }
 
     def live_lines(self, pairs, received, total, start) -> list[str]:
@@ -789,14 +847,21 @@ def bench_figures(result: dict, n: int) -> dict:
     per_peer = [len(pr.arrivals) / span for pr in pairs] if span > 0 else [0.0]
     host = np.array([x for pr in pairs for x in pr.host_s])
     host_med = float(np.median(host)) if len(host) else math.nan
+    needed = SUPERFRAME_HZ * n * (n - 1)
+    module_ms = result.get("module_cpu_ms", math.nan)
+    host_cpu_ms = result.get("host_cpu_ms", math.nan)
     return {
         "frames": len(arrivals),
         "span_s": span,
         "frames_per_s": len(arrivals) / span if span > 0 else math.nan,
         "slowest_peer_fps": min(per_peer),
-        "needed_frames_per_s": SUPERFRAME_HZ * n * (n - 1),
+        "needed_frames_per_s": needed,
         "host_ms_median": host_med * 1e3,
         "host_capacity_per_s": 1.0 / host_med if host_med > 0 else math.nan,
+        # CPU time per dot frame (all stages), and the cores real time would take.
+        "module_cpu_ms_per_frame": module_ms,
+        "host_cpu_ms_per_frame": host_cpu_ms,
+        "cores_needed": needed * (module_ms + host_cpu_ms) * 1e-3,
     }
 
 
@@ -964,6 +1029,13 @@ def run(args) -> int:
             print(
                 f"  host alone (decode + track, one core): median {bench['host_ms_median']:.2f} ms "
                 f"per frame = {bench['host_capacity_per_s']:.0f} frames/s capacity"
+            )
+            print(
+                f"  CPU per dot frame: modules {bench['module_cpu_ms_per_frame']:.2f} ms "
+                f"(detect, lift, encode, send), host {bench['host_cpu_ms_per_frame']:.2f} ms "
+                f"(receive, decode, track, view): {bench['needed_frames_per_s']:.0f} frames/s "
+                f"take {bench['cores_needed']:.2f} cores (this machine has {os.cpu_count()}, "
+                f"shared; load average {os.getloadavg()[0]:.1f})"
             )
         png = out / "demo.png"
         plot(res, args.seed, args.devices, png)

@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -93,6 +94,17 @@ def test_missing_firmware_says_how_to_build_it(tmp_path, capsys, monkeypatch):
     assert rc == 1 and "make demo" in err and "patterntrackd" in err
 
 
+def test_process_cpu_time_from_proc():
+    busy = time.process_time()
+    while time.process_time() - busy < 0.05:
+        pass
+    # The same quantity as process_time (user + system, all threads), in 10 ms ticks.
+    assert abs(demo.process_cpu_s(os.getpid()) - time.process_time()) < 0.03
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    assert demo.process_cpu_s(child.pid) is None  # reaped: gone
+
+
 def test_bad_arguments_are_rejected(capsys):
     assert main(["demo", "--devices", "9"]) == 1
     assert "--devices" in capsys.readouterr().err
@@ -134,4 +146,7 @@ def test_bench_reports_throughput_against_real_time(tmp_path):
     assert bench["needed_frames_per_s"] == 60  # 30 FPS x 2 modules x 1 peer each
     assert bench["frames"] == 30  # 15 superframes, each module sees its peer once in each
     assert bench["frames_per_s"] > 0 and bench["slowest_peer_fps"] > 0
+    # CPU per frame from /proc, counted from each module's first frame.
+    assert 0 < bench["module_cpu_ms_per_frame"] < 1000 and bench["host_cpu_ms_per_frame"] > 0
+    assert "CPU per dot frame: modules" in r.stdout
     assert "latency (module exposure timestamp -> pose on host" in r.stdout
