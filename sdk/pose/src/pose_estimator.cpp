@@ -72,14 +72,39 @@ void PoseEstimator::add_distinct(std::vector<RefineResult>& full, RefineResult f
   full.push_back(std::move(f));
 }
 
-PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P) const {
-  const Stopwatch watch;
+bool PoseEstimator::admit(const Eigen::Matrix3Xd& P, PoseEstimate& est) const {
   validate_points(P);
-  PoseEstimate est;
   const int n = static_cast<int>(P.cols());
   est.matches.assign(n, -1);
-  if (n < opt_.min_points) {
-    est.reason = "too few dots: " + std::to_string(n) + " < " + std::to_string(opt_.min_points);
+  if (n >= opt_.min_points) return true;
+  est.reason = "too few dots: " + std::to_string(n) + " < " + std::to_string(opt_.min_points);
+  return false;
+}
+
+void PoseEstimator::take(const RefineResult& r, const std::string& what, PoseEstimate& est) const {
+  const int n = static_cast<int>(r.match.size());
+  est.T_viewer_projector = r.T_projector_viewer.inverse();
+  est.inliers = r.inliers;
+  est.rms = r.rms;
+  est.cost = r.cost;
+  est.matches = r.match;
+  const int floor_needed =
+      std::max(opt_.min_inliers, static_cast<int>(std::ceil(opt_.min_inlier_fraction * n)));
+  if (!r.ok || r.inliers < floor_needed)
+    est.reason =
+        what + " explains only " + std::to_string(r.inliers) + " of " + std::to_string(n) + " dots";
+  else if (r.rms > opt_.max_rms * index_.pitch())
+    est.reason =
+        what + " fits its dots poorly (rms " + std::to_string(r.rms / index_.pitch()) + " pitch)";
+  else
+    est.ok = true;
+}
+
+PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P) const {
+  const Stopwatch watch;
+  PoseEstimate est;
+  const int n = static_cast<int>(P.cols());
+  if (!admit(P, est)) {
     watch.stamp(est);
     return est;
   }
@@ -103,14 +128,7 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P) const {
     watch.stamp(est);
     return est;
   }
-  const int floor_needed =
-      std::max(opt_.min_inliers, static_cast<int>(std::ceil(opt_.min_inlier_fraction * n)));
-  const RefineResult& best = full[0];
-  est.T_viewer_projector = best.T_projector_viewer.inverse();
-  est.inliers = best.inliers;
-  est.rms = best.rms;
-  est.cost = best.cost;
-  est.matches = best.match;
+  take(full[0], "best pose", est);
   if (full.size() > 1) {
     const RefineResult& ru = full[1];
     est.has_runner_up = true;
@@ -118,16 +136,7 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P) const {
     est.runner_up_cost = ru.cost;
     est.runner_up_inliers = ru.inliers;
     est.runner_up_matches = ru.match;
-    est.ambiguity = ru.cost > 0.0 ? std::min(1.0, best.cost / ru.cost) : 1.0;
-  }
-  if (best.inliers < floor_needed) {
-    est.reason = "best pose explains only " + std::to_string(best.inliers) + " of " +
-                 std::to_string(n) + " dots";
-  } else if (best.rms > opt_.max_rms * index_.pitch()) {
-    est.reason = "best pose fits its dots poorly (rms " +
-                 std::to_string(best.rms / index_.pitch()) + " pitch)";
-  } else {
-    est.ok = true;
+    est.ambiguity = ru.cost > 0.0 ? std::min(1.0, full[0].cost / ru.cost) : 1.0;
   }
   watch.stamp(est);
   return est;
@@ -318,32 +327,12 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
 PoseEstimate PoseEstimator::refine_from(const Eigen::Matrix3Xd& P, const Rigid& T_vp,
                                         double first_tolerance) const {
   const Stopwatch watch;
-  validate_points(P);
   PoseEstimate est;
-  const int n = static_cast<int>(P.cols());
-  est.matches.assign(n, -1);
-  if (n < opt_.min_points) {
-    est.reason = "too few dots: " + std::to_string(n) + " < " + std::to_string(opt_.min_points);
-    watch.stamp(est);
-    return est;
+  if (admit(P, est)) {
+    RefineOptions ro = opt_.refine;
+    ro.match_tolerance_first = first_tolerance;
+    take(refine_pose(index_, P, T_vp.inverse(), ro), "refined prior", est);
   }
-  RefineOptions ro = opt_.refine;
-  ro.match_tolerance_first = first_tolerance;
-  const RefineResult r = refine_pose(index_, P, T_vp.inverse(), ro);
-  const int floor_needed =
-      std::max(opt_.min_inliers, static_cast<int>(std::ceil(opt_.min_inlier_fraction * n)));
-  est.T_viewer_projector = r.T_projector_viewer.inverse();
-  est.inliers = r.inliers;
-  est.rms = r.rms;
-  est.cost = r.cost;
-  est.matches = r.match;
-  if (!r.ok || r.inliers < floor_needed)
-    est.reason =
-        "prior explains only " + std::to_string(r.inliers) + " of " + std::to_string(n) + " dots";
-  else if (r.rms > opt_.max_rms * index_.pitch())
-    est.reason = "refined prior fits its dots poorly";
-  else
-    est.ok = true;
   watch.stamp(est);
   return est;
 }
@@ -351,31 +340,18 @@ PoseEstimate PoseEstimator::refine_from(const Eigen::Matrix3Xd& P, const Rigid& 
 PoseEstimate PoseEstimator::twin_of(const Eigen::Matrix3Xd& P, const PoseEstimate& e) const {
   const Stopwatch watch;
   PoseEstimate est;
-  const int n = static_cast<int>(P.cols());
-  est.matches.assign(n, -1);
-  if (!index_.has_twin() || static_cast<int>(e.matches.size()) != n) {
+  est.matches.assign(P.cols(), -1);
+  if (!index_.has_twin() || static_cast<Eigen::Index>(e.matches.size()) != P.cols()) {
     est.reason = "no roll twin";
-    watch.stamp(est);
-    return est;
+  } else {
+    RefineResult src;
+    src.T_projector_viewer = e.raw_T_viewer_projector.inverse();
+    src.match = e.matches;
+    RefineResult r = refine_twin(index_, P, src, opt_.refine);
+    r.match.resize(P.cols(), -1);  // a failed refinement leaves no matches
+    take(r, "twin", est);
+    est.raw_T_viewer_projector = est.T_viewer_projector;
   }
-  RefineResult src;
-  src.T_projector_viewer = e.raw_T_viewer_projector.inverse();
-  src.match = e.matches;
-  const RefineResult r = refine_twin(index_, P, src, opt_.refine);
-  const int floor_needed =
-      std::max(opt_.min_inliers, static_cast<int>(std::ceil(opt_.min_inlier_fraction * n)));
-  est.T_viewer_projector = r.T_projector_viewer.inverse();
-  est.raw_T_viewer_projector = est.T_viewer_projector;
-  est.inliers = r.inliers;
-  est.rms = r.rms;
-  est.cost = r.cost;
-  est.matches = r.match;
-  if (!r.ok || r.inliers < floor_needed)
-    est.reason = "twin explains only " + std::to_string(r.inliers) + " dots";
-  else if (r.rms > opt_.max_rms * index_.pitch())
-    est.reason = "twin fits its dots poorly";
-  else
-    est.ok = true;
   watch.stamp(est);
   return est;
 }

@@ -125,6 +125,12 @@ class PoseEstimator {
                                    const std::vector<std::array<int, 4>>& quads,
                                    const SearchEffort& effort, PoseEstimate& est) const;
   void add_distinct(std::vector<RefineResult>& full, RefineResult f) const;
+  // Validates the points (throws on NaN or inf) and sets est.matches; false, with the
+  // reason, when there are too few dots to search.
+  bool admit(const Eigen::Matrix3Xd& points, PoseEstimate& est) const;
+  // Fills est from a refined result and accepts it (ok) or says why not; `what` names
+  // the result in the reason ("best pose", "refined prior", "twin").
+  void take(const RefineResult& r, const std::string& what, PoseEstimate& est) const;
   int coarse_needed(int n) const;  // dots a coarse hypothesis must explain
 
   PatternIndex index_;
