@@ -4,6 +4,7 @@
 - ``SerialLink``: the module's USB serial gadget through pyserial; reopens the port after
   the module goes away.
 - ``HidLink``: the module's USB HID gadget through hidapi; re-enumerates after unplug.
+  Both build on ``DeviceLink`` (one device that comes and goes: reopen, sessions).
 - ``TimeSyncClient``: host side of the four-timestamp exchange, feeding ``wire.ClockSync``.
 - ``AuthenticatedSender``: signs config / surface / slot schedule and waits for the Ack.
 
@@ -13,6 +14,7 @@ with ``accept_any=True``.
 """
 
 from .base import Link, LinkClosed, ModuleFilter, Received
+from .device import DeviceLink
 from .hid import HidLink, NoDeviceError
 from .sender import AuthenticatedSender, ModuleRejected, next_counter
 from .serial_link import SerialLink
@@ -21,6 +23,7 @@ from .udp import UdpLink
 
 __all__ = [
     "AuthenticatedSender",
+    "DeviceLink",
     "HidLink",
     "Link",
     "LinkClosed",

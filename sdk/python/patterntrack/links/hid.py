@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Iterable
 from typing import Any
 
 from .. import wire
-from .base import Link
+from .device import DeviceLink
 
 # USB ids of the module's gadget (firmware/system/usb-gadget.sh); override per call.
 DEFAULT_VID = 0x1D6B  # Linux Foundation (gadget default)
@@ -31,7 +30,7 @@ def find_devices(vid: int = DEFAULT_VID, pid: int = DEFAULT_PID) -> list[dict]:
     return list(_hid().enumerate(vid, pid))
 
 
-class HidLink(Link):
+class HidLink(DeviceLink):
     """Reads fixed-size input reports from the module's HID gadget and reassembles
     messages (``wire.HidReassembler``). Host -> module messages go out as output reports
     (report ID 0 prefixed, as hidapi wants for unnumbered reports).
@@ -53,19 +52,21 @@ class HidLink(Link):
         retry_interval: float = 0.5,
         wait: bool = False,
     ) -> None:
-        super().__init__(paired, accept_any)
+        super().__init__(paired, accept_any, retry_interval)
         if report_size not in (wire.HID_REPORT_SMALL, wire.HID_REPORT_LARGE):
             raise ValueError("report_size must be 64 or 1024")
         self.vid, self.pid, self.path = vid, pid, path
         self.report_size = report_size
-        self.retry_interval = retry_interval
         self._reasm = wire.HidReassembler(report_size)
-        self._dev = None
-        self._source: Any = None
-        self._current: int | None = None
-        self._next_try = 0.0
         if not self._try_open() and not wait:
             raise NoDeviceError(self._describe_missing())
+
+    def describe(self) -> str:
+        return (
+            f"HID path {self.path!r}"
+            if self.path
+            else (f"HID vid {self.vid:#06x} pid {self.pid:#06x}")
+        )
 
     def _describe_missing(self) -> str:
         found = find_devices(0, 0)
@@ -79,18 +80,12 @@ class HidLink(Link):
         )
         return f"no HID device with {where}; present: {names}"
 
-    def _try_open(self) -> bool:
-        if self._dev is not None:
-            return True
-        if time.monotonic() < self._next_try:
-            return False
-        self._next_try = time.monotonic() + self.retry_interval
+    def _open_device(self) -> tuple[Any, Any] | None:
         hid = _hid()
         if self.path is None:
             matches = find_devices(self.vid, self.pid)
             if not matches:
-                self.stats["open_failures"] += 1
-                return False
+                return None
             path = matches[0]["path"]
         else:
             path = self.path
@@ -98,80 +93,33 @@ class HidLink(Link):
         try:
             dev.open_path(path)
         except OSError:
-            self.stats["open_failures"] += 1
-            return False
-        self._dev, self._source = dev, path
-        self._reasm.reset()
-        self._current = None
-        self.stats["opens"] += 1
-        return True
+            return None
+        return dev, path
 
-    def _drop(self) -> None:
-        if self._dev is not None:
-            try:
-                self._dev.close()
-            except OSError:
-                pass
-        self._dev = None
-        self._reasm.reset()
-        self._current = None
-        self.stats["disconnects"] += 1
+    def _close_device(self, handle: Any) -> None:
+        handle.close()
 
-    def feed_report(self, report: bytes, rx_ns: int | None = None) -> list[tuple[bytes, Any, int]]:
-        """Reassembly step for one input report (also usable without a device)."""
-        err, msg = self._reasm.feed(bytes(report))
+    def _read_chunk(self, handle: Any, timeout: float) -> bytes:
+        return bytes(handle.read(self.report_size, int(timeout * 1000)))
+
+    def _write_all(self, handle: Any, data: bytes) -> None:
+        for report in wire.fragment_hid(data, self.report_size):
+            handle.write(b"\x00" + report)
+
+    def _unpack(self, data: bytes) -> list[bytes]:
+        err, msg = self._reasm.feed(data)
         if err != wire.Error.OK:
             self.stats["fragment_errors"] += 1
-        if msg is None:
-            return []
-        return [(msg, self._source, rx_ns if rx_ns is not None else time.monotonic_ns())]
+        return [] if msg is None else [msg]
+
+    def _reset_parser(self) -> None:
+        self._reasm.reset()
 
     def receive_report(self, report: bytes) -> list:
         """Reassemble, decode and filter one input report (Received items it completed)."""
         out = []
-        for data, source, rx in self.feed_report(report):
+        for data, source, rx in self.feed(report):
             r = self._accept(data, source, rx)
             if r is not None:
                 out.append(r)
         return out
-
-    def _read_units(self, timeout: float) -> list[tuple[bytes, Any, int]]:
-        deadline = time.monotonic() + timeout
-        while True:
-            if self._try_open():
-                try:
-                    ms = int(max(0.0, min(deadline - time.monotonic(), 0.1)) * 1000)
-                    report = self._dev.read(self.report_size, ms)
-                except OSError:
-                    self._drop()
-                    report = []
-                if report:
-                    out = self.feed_report(bytes(report))
-                    if out:
-                        return out
-            else:
-                time.sleep(min(self.retry_interval, max(0.0, deadline - time.monotonic())))
-            if time.monotonic() >= deadline:
-                return []
-
-    def _session_for(self, msg: wire.Message, source: Any) -> int:
-        if self._current != msg.module_id:
-            self._current = msg.module_id
-            return self._new_session(msg.module_id)
-        return self._session_of(msg.module_id)
-
-    def send(self, data: bytes, module_id: int) -> None:
-        if not self._try_open():
-            raise ConnectionError("HID module not connected")
-        for report in wire.fragment_hid(data, self.report_size):
-            try:
-                self._dev.write(b"\x00" + report)
-            except OSError as e:
-                self._drop()
-                raise ConnectionError(f"HID write failed: {e}") from e
-
-    def close(self) -> None:
-        super().close()
-        if self._dev is not None:
-            self._dev.close()
-            self._dev = None
