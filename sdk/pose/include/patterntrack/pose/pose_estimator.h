@@ -8,10 +8,16 @@
 // centre) -> for each pattern square and all four corner orderings, P4P
 // (Lambda Twist P3P on three corners, the fourth picks the solution) -> coarse
 // score over all dots with early exit -> the best distinct hypotheses refined
-// over all dots (LM on ray angles, Huber) -> the lowest refined cost wins.
+// over all dots (LM on ray angles, Huber) -> a relabelling sweep around the
+// best: its roll twin and every lattice shift up to relabel_radius dots, each
+// as the rotation of the projector that carries the matched rays onto their new
+// labels, screened by one Gauss-Newton step and the closest refined -> the
+// lowest refined cost wins.
 // Identical minigrids make square classes: each class is first scored with
-// its representative square, and only the best (class, ordering) pairs are
-// expanded to every member, which are the minigrid-shifted alternatives.
+// its representative square; the sweep then reaches the minigrid-shifted
+// alternatives, and a thorough pass also expands the best (class, ordering)
+// pairs to every member. A fast pass (one square, few refinements) settles most
+// frames; the thorough pass runs only when it does not (SearchEffort).
 // Ambiguity is score(runner-up) / score(best) with score = 1 / refined cost,
 // in [0, 1]; near 1 means one frame cannot tell them apart (the near-180-degree
 // roll twin or a minigrid shift) and the runner-up is returned for a tracker.
