@@ -171,6 +171,32 @@ TEST(Detector, FixedThresholdInDn) {
   EXPECT_NEAR(out[0].u_px, 200, 0.1);
 }
 
+// The background is a grey opening with a (2R + 1)^2 square: a flat square of
+// that side is background (kept whole), one pixel narrower it is a blob, for
+// every radius (window sizes that are and are not powers of two), including
+// against the image border, where the window is clamped.
+TEST(Detector, OpeningWindowIsExactlyTwoRadiiPlusOne) {
+  for (int r : {1, 2, 3, 4, 5, 7, 8, 11, 15}) {
+    const int k = 2 * r + 1;
+    cv::Mat im(200, 400, CV_8U, cv::Scalar(20));
+    im(cv::Rect(40, 60, k, k)).setTo(90);            // as wide as the window: background
+    im(cv::Rect(200, 60, k - 1, k - 1)).setTo(90);   // narrower: a blob
+    im(cv::Rect(400 - k, 200 - k, k, k)).setTo(90);  // in the corner, clamped window
+    DetectorParams p;
+    p.smooth = 0;
+    p.background_radius = r;
+    p.max_area_px = 4000;
+    p.tile_px = 128;  // the squares cover little of a tile (its median stays background)
+    Detector det(p);
+    std::vector<Detection> out;
+    det.detect(view_of(im, 255), &out);
+    ASSERT_EQ(out.size(), 1u) << "R " << r;
+    EXPECT_NEAR(out[0].u_px, 200 + (k - 2) / 2.0, 1e-9) << "R " << r;
+    EXPECT_NEAR(out[0].v_px, 60 + (k - 2) / 2.0, 1e-9) << "R " << r;
+    EXPECT_EQ(out[0].area_px, (k - 1) * (k - 1)) << "R " << r;
+  }
+}
+
 TEST(Detector, RejectsBadInputAndParameters) {
   Detector det;
   std::vector<Detection> out;
