@@ -141,12 +141,7 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
       if (timestamp - last_search_ >= opt_.research_period || e.cost > opt_.research_cost) {
         last_search_ = timestamp;
         PoseEstimate f = est_.estimate(points);
-        // The track's roll twin (rolled by about 180 degrees) is left to weigh_twin, which
-        // sums the evidence over frames instead of trusting this one.
-        const bool twin =
-            opt_.resolve_twin &&
-            rotation_angle_between(f.T_viewer_projector.R, e.T_viewer_projector.R) > 0.5 * M_PI;
-        if (f.ok && !twin && static_cast<double>(n) * (e.cost - f.cost) > opt_.research_margin) {
+        if (f.ok && static_cast<double>(n) * (e.cost - f.cost) > opt_.research_margin) {
           const bool fresh = accept(f, timestamp);
           weigh_twin(points, f, timestamp, dt, fresh);
           return f;

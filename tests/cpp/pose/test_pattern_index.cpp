@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <cstdio>
 
 #include "patterntrack/pose/pattern_index.h"
 
@@ -53,8 +54,10 @@ TEST(PatternIndex, RollTwinLandsEveryDotOnADot) {
   const Eigen::Matrix3d& M = idx.twin();
   EXPECT_LT((M.transpose() * M - Eigen::Matrix3d::Identity()).norm(), 1e-12);
   EXPECT_NEAR(M.determinant(), 1.0, 1e-12);
-  // A roll by about 180 degrees about the emitter axis.
+  // A roll by about 180 degrees about the emitter axis, its own inverse.
   EXPECT_NEAR(Eigen::AngleAxisd(M).angle(), M_PI, 0.1);
+  std::printf("twin twice: %.3g rad\n", Eigen::AngleAxisd(M * M).angle());
+  EXPECT_LT(Eigen::AngleAxisd(M * M).angle(), 1e-3);
   double worst = 0.0;
   for (int id = 0; id < static_cast<int>(idx.size()); ++id) {
     const int j = idx.twin_dot(id);
