@@ -287,20 +287,20 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
       for (int dc = -rad; dc <= rad; ++dc) {
         if (tw == 0 && dc == 0 && dr == 0) continue;
         // Rotation Q of the projector frame taking each matched ray onto its new label's ray.
-        Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
-        int count = 0;
-        for (int i = 0; i < n; ++i) {
+        // Relabel, giving up once more dots fall off the lattice than `keep` allows.
+        int count = 0, lost = 0;
+        for (int i = 0; i < n && lost <= matched - keep; ++i) {
           relabel[i] = -1;
           const int id = b.match[i];
           if (id < 0) continue;
           const int t1 = tw ? index_.twin_dot(id) : id;
-          const int id2 = t1 < 0 ? -1 : index_.shifted_dot(t1, dc, dr);
-          if (id2 < 0) continue;
-          relabel[i] = id2;
-          C += index_.ray(id2) * index_.ray(id).transpose();
-          ++count;
+          relabel[i] = t1 < 0 ? -1 : index_.shifted_dot(t1, dc, dr);
+          relabel[i] < 0 ? ++lost : ++count;
         }
-        if (count < std::max(4, keep)) continue;
+        if (lost > matched - keep || count < 4) continue;
+        Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+        for (int i = 0; i < n; ++i)
+          if (relabel[i] >= 0) C += index_.ray(relabel[i]) * index_.ray(b.match[i]).transpose();
         const Eigen::JacobiSVD<Eigen::Matrix3d> svd(C, Eigen::ComputeFullU | Eigen::ComputeFullV);
         Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
         D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0 ? -1.0 : 1.0;
