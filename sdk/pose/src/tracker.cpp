@@ -1,6 +1,7 @@
 #include "patterntrack/pose/tracker.h"
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
@@ -73,7 +74,9 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
     twin_quiet_until_ = timestamp + opt_.twin_recheck;
     return;
   }
-  evidence_ += n * (a.cost - e.cost);
+  // One frame's say is bounded: a frame that fits neither well (a partial or doubled
+  // pattern, a reflection) must not settle the question for twin_recheck seconds.
+  evidence_ += std::clamp(n * (a.cost - e.cost), -opt_.twin_frame_clip, opt_.twin_frame_clip);
   if (evidence_ < -opt_.twin_switch) {
     // The twin explains the dots better: it becomes the track.
     pose_ = a.T_viewer_projector;

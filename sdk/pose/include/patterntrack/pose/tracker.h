@@ -50,10 +50,11 @@ struct TrackerOptions {
   // Roll twin: the pose rolled 180 deg about the projector axis is tracked alongside
   // and the summed whitened costs of both (forgetting with twin_memory) decide.
   bool resolve_twin = true;
-  double twin_memory = 3.0;    // seconds, forgetting time constant of the evidence
-  double twin_switch = 6.0;    // sigma^2: switch when the twin is better by this much
-  double twin_settled = 60.0;  // sigma^2: stop weighing when the twin is worse by this
-  double twin_recheck = 1.0;   // seconds before weighing a settled twin again
+  double twin_memory = 3.0;       // seconds, forgetting time constant of the evidence
+  double twin_switch = 6.0;       // sigma^2: switch when the twin is better by this much
+  double twin_frame_clip = 15.0;  // sigma^2: most one frame adds to the evidence
+  double twin_settled = 60.0;     // sigma^2: stop weighing when the twin is worse by this
+  double twin_recheck = 1.0;      // seconds before weighing a settled twin again
   // While tracking, a full search every research_period seconds; its answer replaces
   // the track when it explains the frame better by research_margin (sigma^2 summed;
   // with 100 dots the difference of two hypotheses' sums scatters by about 20 from
