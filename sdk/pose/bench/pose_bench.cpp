@@ -43,7 +43,7 @@ int main(int argc, char** argv) {
       if (k == "quick") opt.fast.quick_refine = static_cast<int>(v);
       if (k == "full") opt.fast.full_refine = static_cast<int>(v);
       if (k == "coarse") opt.coarse_tolerance = v;
-      if (k == "squares") opt.max_squares = static_cast<int>(v);
+      if (k == "squares") opt.thorough.max_squares = static_cast<int>(v);
       if (k == "good") opt.good_fraction = v;
       if (k == "settled") opt.settled_cost = v;
       if (k == "sym") opt.use_symmetry = v != 0.0;

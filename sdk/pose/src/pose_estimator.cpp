@@ -180,7 +180,7 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
 
   int tried = 0;
   for (const auto& quad : quads) {
-    if (tried >= opt_.max_squares) break;
+    if (tried >= effort.max_squares) break;
     ++tried;
     ++est.squares_tried;
     pool.clear();

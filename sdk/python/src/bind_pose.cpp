@@ -74,6 +74,7 @@ pose::EstimatorOptions estimator_options(const py::object& options, std::string&
       if (name.compare(0, p.size(), p) != 0) return false;
       const std::string f = name.substr(p.size());
       int* field = f == "min_squares"        ? &e.min_squares
+                   : f == "max_squares"      ? &e.max_squares
                    : f == "classes_expanded" ? &e.classes_expanded
                    : f == "quick_refine"     ? &e.quick_refine
                    : f == "full_refine"      ? &e.full_refine
@@ -92,8 +93,6 @@ pose::EstimatorOptions estimator_options(const py::object& options, std::string&
       o.max_rms = x;
     else if (name == "coarse_tolerance")
       o.coarse_tolerance = x;
-    else if (name == "max_squares")
-      o.max_squares = static_cast<int>(x);
     else if (name == "good_fraction")
       o.good_fraction = x;
     else if (name == "settled_cost")
@@ -236,7 +235,7 @@ void bind_pose(py::module_& m) {
       "Pose of the peer's projector from one frame of its dots.\n\n"
       "points: (N, 3) float64, metres, viewer IR camera frame. model: the peer's PatternModel.\n"
       "options: optional dict of estimator settings (see pose_estimator.h), e.g.\n"
-      "{'depth_sigma_const': 0.003, 'depth_sigma_rel': 0.004, 'max_squares': 16}.\n"
+      "{'depth_sigma_const': 0.003, 'depth_sigma_rel': 0.004, 'thorough_max_squares': 32}.\n"
       "prior: optional (R, t) T_viewer_projector: no search, match and refine from it.\n"
       "Returns a PoseEstimate (ok=False with a reason on a hard frame). Raises ValueError on\n"
       "malformed input (wrong shape, empty, NaN or inf) or an unknown option.");

@@ -44,11 +44,12 @@ inline RefineOptions quick_refine_options() {
 }
 
 // How hard one search pass works: candidate squares tried at least (it stops
-// after that once a quick refinement explains good_fraction of the dots), (class,
-// ordering) pairs expanded to every member, distinct hypotheses per square given
-// a quick refinement, best quick results given the full refinement.
+// after that once a quick refinement explains good_fraction of the dots) and at
+// most, (class, ordering) pairs expanded to every member, distinct hypotheses per
+// square given a quick refinement, best quick results given the full refinement.
 struct SearchEffort {
   int min_squares;
+  int max_squares;
   int classes_expanded;
   int quick_refine;
   int full_refine;
@@ -62,14 +63,13 @@ struct EstimatorOptions {
   double coarse_fraction = 0.2;      // share of dots a coarse hypothesis must explain
   double coarse_tolerance = 0.35;    // pitch units, coarse scoring
   double max_fourth_angle = 0.35;    // pitch units, P4P fourth-corner gate
-  int max_squares = 16;              // candidate squares tried at most per pass
   double good_fraction = 0.85;       // a refined pose explaining this share of dots ...
   double settled_cost = 6.0;         // ... at most this cost (sigma^2 per dot) ends the search
   bool use_symmetry = true;          // score square classes first (see above)
   // The fast pass runs first; the thorough pass only when the fast one leaves the
   // frame unsettled (see good_fraction, settled_cost), and both answers compete.
-  SearchEffort fast{1, 0, 2, 1};
-  SearchEffort thorough{3, 10, 10, 3};
+  SearchEffort fast{1, 8, 0, 2, 1};
+  SearchEffort thorough{3, 32, 10, 10, 3};
   int relabel_radius = 4;           // sweep: twin x lattice shifts up to this many dots
   int relabel_refine = 3;           // ... best screened relabellings refined from scratch,
   double relabel_margin = 20.0;     // ... if screened within this of the best (sigma^2 summed)
