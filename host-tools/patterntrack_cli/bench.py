@@ -55,7 +55,8 @@ def register(sub) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="estimator option for the single-frame search (repeatable), e.g. thorough_max_squares=48",
+        help="estimator option for the single-frame search (repeatable), "
+        "e.g. thorough_max_squares=48",
     )
     p.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     p.set_defaults(func=run)

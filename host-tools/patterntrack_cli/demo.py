@@ -598,7 +598,6 @@ class Demo:
             shutil.rmtree(d, ignore_errors=True)
         return {
             "scheduler": sched,
-            "acked": self.schedules_acked(),
             "history": history,
             "superframes": sf,
             "clean_after": sched.clean_since,
@@ -820,6 +819,11 @@ def summarize(result: dict, n: int) -> tuple[list[str], dict, dict | None]:
             f"{np.median(lat):.2f} ms, 95th percentile {np.percentile(lat, 95):.2f} ms, "
             f"max {lat.max():.2f} ms over {len(lat)} frames"
         )
+    else:
+        lines.append(
+            "  latency (module exposure timestamp -> pose on host): not measured, no module's "
+            "clock was in sync before its frames arrived"
+        )
     if len(link):
         lines.append(
             f"    of which module (detect, lift, encode, send) + loopback: median "
@@ -999,16 +1003,18 @@ def run(args) -> int:
             f"  collision detector against the truth: {missed} colliding superframe(s) missed, "
             f"{false_alarm} clean superframe(s) with a false alarm"
         )
-        print(
-            f"  slot-schedule messages: {demo.schedules_sent} sent (signed), "
-            f"{sched['acked']} acknowledged as applied by the modules"
-        )
         for i in range(args.devices):
             peers = [device_name(p - DEVICE_ID_BASE) for p in s.peers_seen(module_id(i))]
             print(f"  {device_name(i)}'s module captures {', '.join(peers)}")
         res = demo.track_phase(s, bench=args.bench)
         lines, stats, latency = summarize(res, args.devices)
         print("\n".join(lines))
+        # Both phases: the schedule phase's short-lived modules often exit before their
+        # ack; the tracking phase's modules get the final schedule when first heard.
+        print(
+            f"  slot-schedule messages: {demo.schedules_sent} sent (signed), "
+            f"{demo.schedules_acked()} acknowledged as applied by the modules"
+        )
         missing = [
             f"{device_name(m)}->{device_name(p)}"
             for (m, p), pr in res["pairs"].items()
