@@ -1,12 +1,13 @@
 #include "patterntrack/pose/pattern_index.h"
 
 #include <Eigen/Geometry>
-#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <map>
 #include <stdexcept>
+
+#include "patterntrack/pose/rigid.h"
 
 namespace pt::pose {
 
@@ -174,10 +175,7 @@ void PatternIndex::find_twin() {
     Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
     for (std::size_t i = 0; i < n; ++i)
       if (map[i] >= 0) C += rays_[map[i]] * rays_[i].transpose();
-    const Eigen::JacobiSVD<Eigen::Matrix3d> svd(C, Eigen::ComputeFullU | Eigen::ComputeFullV);
-    Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
-    D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0 ? -1.0 : 1.0;
-    best_M = svd.matrixU() * D * svd.matrixV().transpose();
+    best_M = kabsch_rotation(C);
   }
   twin_ = best_M;
   has_twin_ = true;

@@ -1,6 +1,5 @@
 #include "patterntrack/pose/pose_estimator.h"
 
-#include <Eigen/SVD>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -17,6 +16,11 @@ struct Hypothesis {
   Rigid T;  // T_projector_viewer
   CoarseScore score;
 };
+
+void sort_by_cost(std::vector<RefineResult>& results) {
+  std::sort(results.begin(), results.end(),
+            [](const RefineResult& a, const RefineResult& b) { return a.cost < b.cost; });
+}
 
 bool better(const CoarseScore& a, const CoarseScore& b) {
   if (a.inliers != b.inliers) return a.inliers > b.inliers;
@@ -119,8 +123,7 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P) const {
                        full[0].cost <= opt_.settled_cost;
   if (!settled) {
     for (RefineResult& f : search(P, quads, opt_.thorough, est)) add_distinct(full, std::move(f));
-    std::sort(full.begin(), full.end(),
-              [](const RefineResult& x, const RefineResult& y) { return x.cost < y.cost; });
+    sort_by_cost(full);
   }
   if (full.empty()) {
     est.reason = "no hypothesis explains " + std::to_string(coarse_needed(n)) + " of " +
@@ -249,16 +252,14 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
   }
 
   // Full refinement of the best few, then the best's relabellings; sorted by cost.
-  std::sort(refined.begin(), refined.end(),
-            [](const RefineResult& a, const RefineResult& b) { return a.cost < b.cost; });
+  sort_by_cost(refined);
   std::vector<RefineResult> full;
   for (const RefineResult& q : refined) {
     if (static_cast<int>(full.size()) >= effort.full_refine) break;
     RefineResult f = refine_pose(index_, P, q.T_projector_viewer, opt_.refine);
     if (f.ok) add_distinct(full, std::move(f));
   }
-  std::sort(full.begin(), full.end(),
-            [](const RefineResult& a, const RefineResult& b) { return a.cost < b.cost; });
+  sort_by_cost(full);
   if (opt_.relabel_radius > 0 && !full.empty()) relabel_sweep(P, full);
   return full;
 }
@@ -275,39 +276,43 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
   // the lattice: then it is not an alternative explanation of the same dots.
   const int keep = matched - std::max(2, matched / 20);
   const double clip_half = 0.5 * ro.cost_clip * ro.cost_clip;
+  // Labels of b's matches after the twin (tw) and a lattice shift (dc, dr); false
+  // once more dots fall off the lattice than `keep` allows.
+  std::vector<int> relabel(n);
+  auto relabelled = [&](int tw, int dc, int dr, int& count) {
+    count = 0;
+    int lost = 0;
+    for (int i = 0; i < n; ++i) {
+      relabel[i] = -1;
+      const int id = b.match[i];
+      if (id < 0) continue;
+      const int t1 = tw ? index_.twin_dot(id) : id;
+      relabel[i] = t1 < 0 ? -1 : index_.shifted_dot(t1, dc, dr);
+      if (relabel[i] >= 0)
+        ++count;
+      else if (++lost > matched - keep)
+        return false;
+    }
+    return count >= 4;
+  };
   struct Candidate {
     double cost;  // predicted Huber cost after one Gauss-Newton step, sigma^2
     Rigid T;
-    std::vector<int> match;
+    int tw, dc, dr;
   };
   std::vector<Candidate> cands;
-  std::vector<int> relabel(n);
   for (int tw = 0; tw < (index_.has_twin() ? 2 : 1); ++tw)
     for (int dr = -rad; dr <= rad; ++dr)
       for (int dc = -rad; dc <= rad; ++dc) {
-        if (tw == 0 && dc == 0 && dr == 0) continue;
+        int count = 0;
+        if ((tw == 0 && dc == 0 && dr == 0) || !relabelled(tw, dc, dr, count)) continue;
         // Rotation Q of the projector frame taking each matched ray onto its new label's ray.
-        // Relabel, giving up once more dots fall off the lattice than `keep` allows.
-        int count = 0, lost = 0;
-        for (int i = 0; i < n && lost <= matched - keep; ++i) {
-          relabel[i] = -1;
-          const int id = b.match[i];
-          if (id < 0) continue;
-          const int t1 = tw ? index_.twin_dot(id) : id;
-          relabel[i] = t1 < 0 ? -1 : index_.shifted_dot(t1, dc, dr);
-          relabel[i] < 0 ? ++lost : ++count;
-        }
-        if (lost > matched - keep || count < 4) continue;
         Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
         for (int i = 0; i < n; ++i)
           if (relabel[i] >= 0) C += index_.ray(relabel[i]) * index_.ray(b.match[i]).transpose();
-        const Eigen::JacobiSVD<Eigen::Matrix3d> svd(C, Eigen::ComputeFullU | Eigen::ComputeFullV);
-        Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
-        D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0 ? -1.0 : 1.0;
-        const Eigen::Matrix3d Q = svd.matrixU() * D * svd.matrixV().transpose();
-        const Rigid T{Q * b.T_projector_viewer.R, Q * b.T_projector_viewer.t};
+        const Rigid T = Rigid{kabsch_rotation(C), Eigen::Vector3d::Zero()} * b.T_projector_viewer;
         const double cost = gauss_newton_cost(index_, P, relabel, T, ro) + clip_half * (n - count);
-        cands.push_back({cost, T, relabel});
+        cands.push_back({cost, T, tw, dc, dr});
       }
   // Only relabellings that the screen puts near b's own screened cost are refined.
   const double limit = gauss_newton_cost(index_, P, b.match, b.T_projector_viewer, ro) +
@@ -316,12 +321,13 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
   std::partial_sort(cands.begin(), cands.begin() + k, cands.end(),
                     [](const Candidate& a, const Candidate& c) { return a.cost < c.cost; });
   for (std::size_t j = 0; j < k && cands[j].cost <= limit; ++j) {
-    const Rigid T = lm_refine(index_, P, cands[j].match, cands[j].T, ro.iterations, ro);
+    int count = 0;
+    relabelled(cands[j].tw, cands[j].dc, cands[j].dr, count);
+    const Rigid T = lm_refine(index_, P, relabel, cands[j].T, ro.iterations, ro);
     RefineResult f = refine_pose(index_, P, T, ro);
     if (f.ok) add_distinct(full, std::move(f));
   }
-  std::sort(full.begin(), full.end(),
-            [](const RefineResult& a, const RefineResult& c) { return a.cost < c.cost; });
+  sort_by_cost(full);
 }
 
 PoseEstimate PoseEstimator::refine_from(const Eigen::Matrix3Xd& P, const Rigid& T_vp,

@@ -74,13 +74,17 @@ class DeviceLink(Link):
         self.stats["opens"] += 1
         return True
 
-    def _drop(self) -> None:
+    def _close_quietly(self) -> None:
+        """Closes the device if open; a device that is already gone may fail to close."""
         if self._handle is not None:
             try:
                 self._close_device(self._handle)
             except self.errors:
                 pass
         self._handle = None
+
+    def _drop(self) -> None:
+        self._close_quietly()
         self._reset_parser()
         self._current = None
         self.stats["disconnects"] += 1
@@ -134,9 +138,4 @@ class DeviceLink(Link):
 
     def close(self) -> None:
         super().close()
-        if self._handle is not None:
-            try:
-                self._close_device(self._handle)
-            except self.errors:
-                pass
-            self._handle = None
+        self._close_quietly()

@@ -6,6 +6,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 
@@ -32,6 +33,15 @@ inline Eigen::Matrix3d so3_exp(const Eigen::Vector3d& w) {
   const double th = w.norm();
   if (th < 1e-12) return Eigen::Matrix3d::Identity();
   return Eigen::AngleAxisd(th, w / th).toRotationMatrix();
+}
+
+// Kabsch: the rotation Q maximising trace(Q^T C), for C = sum of target * source^T
+// over pairs of unit vectors; Q carries the sources onto the targets best.
+inline Eigen::Matrix3d kabsch_rotation(const Eigen::Matrix3d& C) {
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(C, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
+  D(2, 2) = (svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0 ? -1.0 : 1.0;
+  return svd.matrixU() * D * svd.matrixV().transpose();
 }
 
 }  // namespace pt::pose
