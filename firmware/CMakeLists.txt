@@ -16,6 +16,7 @@ add_library(pt_firmware STATIC
   src/log.cpp
   src/png_io.cpp
   src/detector.cpp
+  src/depth_rays.cpp
   src/lifter.cpp
   src/encoder.cpp
   src/config.cpp

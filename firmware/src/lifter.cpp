@@ -36,7 +36,8 @@ bool Lifter::fit_plane(const std::vector<Eigen::Vector3d>& pts, Plane* plane, do
   mean /= static_cast<double>(pts.size());
   Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
   for (const auto& q : pts) cov += (q - mean) * (q - mean).transpose();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+  eig.computeDirect(cov);  // closed form for 3x3; the samples are centred
   if (eig.info() != Eigen::Success) return false;
   // Degenerate (collinear) samples: the two larger spreads must both exist.
   if (eig.eigenvalues()(1) <= 1e-12 * std::max(1.0, eig.eigenvalues()(2))) return false;
@@ -58,7 +59,7 @@ bool Lifter::fit_plane(const std::vector<Eigen::Vector3d>& pts, Plane* plane, do
 }
 
 uint8_t Lifter::lift_depth(const Eigen::Vector2d& pixel, const Eigen::Vector3d& ray,
-                           const DepthMap& depth, Eigen::Vector3d* p) const {
+                           const DepthMap& depth, Eigen::Vector3d* p) {
   // IR pixel -> depth pixel (pixel centres at integers in both grids).
   const double sx = static_cast<double>(depth.width) / camera_.width();
   const double sy = static_cast<double>(depth.height) / camera_.height();
@@ -71,37 +72,34 @@ uint8_t Lifter::lift_depth(const Eigen::Vector2d& pixel, const Eigen::Vector3d& 
   if (!(z00 > 0 && z10 > 0 && z01 > 0 && z11 > 0)) return 0;  // hole under the dot
   const double z_bilinear =
       (1 - fx) * (1 - fy) * z00 + fx * (1 - fy) * z10 + (1 - fx) * fy * z01 + fx * fy * z11;
-  std::vector<Eigen::Vector3d> pts;
-  std::vector<double> zs;
+  window_.clear();
+  window_z_.clear();
   const int r = params_.depth_window;
   const int cx = static_cast<int>(std::lround(du)), cy = static_cast<int>(std::lround(dv));
-  for (int y = cy - r; y <= cy + r; ++y) {
-    for (int x = cx - r; x <= cx + r; ++x) {
-      if (x < 0 || y < 0 || x >= depth.width || y >= depth.height) continue;
+  for (int y = std::max(cy - r, 0); y <= std::min(cy + r, depth.height - 1); ++y) {
+    for (int x = std::max(cx - r, 0); x <= std::min(cx + r, depth.width - 1); ++x) {
       const double zm = depth.at(x, y);
-      if (!(zm > 0) || !std::isfinite(zm)) continue;
-      Eigen::Vector2d xy;
-      const Eigen::Vector2d ir((x + 0.5) / sx - 0.5, (y + 0.5) / sy - 0.5);
-      if (!camera_.undistort(ir, &xy)) continue;
-      pts.emplace_back(xy.x() * zm, xy.y() * zm, zm);
-      zs.push_back(zm);
+      if (!(zm > 0) || !std::isfinite(zm) || !rays_.valid(x, y)) continue;
+      const Eigen::Vector2f& xy = rays_.at(x, y);
+      window_.emplace_back(xy.x() * zm, xy.y() * zm, zm);
+      window_z_.push_back(zm);
     }
   }
   const double tol = params_.edge_tolerance_m + params_.edge_tolerance_rel * z_bilinear;
   Plane plane;
   double rms = 0;
   uint8_t bits = kDotLifted | kDotFromDepth;
-  if (!fit_plane(pts, &plane, &rms)) return 0;
+  if (!fit_plane(window_, &plane, &rms)) return 0;
   if (rms > tol / 2) {
     // A depth edge runs through the window: keep the side of the depth
     // pixel nearest the dot.
     const double z_near =
         depth.at(std::clamp(cx, 0, depth.width - 1), std::clamp(cy, 0, depth.height - 1));
-    std::vector<Eigen::Vector3d> side;
-    for (std::size_t i = 0; i < pts.size(); ++i) {
-      if (std::abs(zs[i] - z_near) < tol) side.push_back(pts[i]);
+    side_.clear();
+    for (std::size_t i = 0; i < window_.size(); ++i) {
+      if (std::abs(window_z_[i] - z_near) < tol) side_.push_back(window_[i]);
     }
-    if (!fit_plane(side, &plane, &rms) || rms > tol / 2) return 0;
+    if (!fit_plane(side_, &plane, &rms) || rms > tol / 2) return 0;
     bits |= kDotDepthEdge;
   }
   if (!lift_plane(ray, plane, p)) return 0;
@@ -109,7 +107,7 @@ uint8_t Lifter::lift_depth(const Eigen::Vector2d& pixel, const Eigen::Vector3d& 
 }
 
 void Lifter::lift(const std::vector<Detection>& detections, const Surface& surface,
-                  std::vector<Dot>* dots, uint16_t* frame_flags) const {
+                  std::vector<Dot>* dots, uint16_t* frame_flags) {
   dots->clear();
   dots->reserve(detections.size());
   const bool have_depth =
@@ -117,6 +115,7 @@ void Lifter::lift(const std::vector<Detection>& detections, const Surface& surfa
       surface.depth->z_m.size() ==
           static_cast<std::size_t>(surface.depth->width) * surface.depth->height;
   if (!have_depth && !surface.plane) *frame_flags |= kFrameNoSurface;
+  if (have_depth) rays_.prepare(camera_, surface.depth->width, surface.depth->height);
   int saturated = 0;
   for (const Detection& det : detections) {
     Dot dot;

@@ -20,6 +20,7 @@
 
 #include <vector>
 
+#include "depth_rays.h"
 #include "detector.h"
 #include "patterntrack/camera_model.h"
 #include "patterntrack/dot_frame.h"
@@ -45,17 +46,22 @@ class Lifter {
   // kFrameNoSurface when there is no surface at all, kFrameSaturated when more
   // than a quarter of the dots are saturated.
   void lift(const std::vector<Detection>& detections, const Surface& surface,
-            std::vector<Dot>* dots, uint16_t* frame_flags) const;
+            std::vector<Dot>* dots, uint16_t* frame_flags);
 
  private:
   bool lift_plane(const Eigen::Vector3d& ray, const Plane& plane, Eigen::Vector3d* p) const;
   // 0: not lifted, else DotQuality bits to add.
   uint8_t lift_depth(const Eigen::Vector2d& pixel, const Eigen::Vector3d& ray,
-                     const DepthMap& depth, Eigen::Vector3d* p) const;
+                     const DepthMap& depth, Eigen::Vector3d* p);
   bool fit_plane(const std::vector<Eigen::Vector3d>& pts, Plane* plane, double* rms) const;
 
   CameraModel camera_;
   LifterParams params_;
+  DepthRays rays_;  // of the current depth grid
+  // Per-dot scratch, kept to save allocations: window points (IR camera frame,
+  // metres), their depths, and the points on the dot's side of an edge.
+  std::vector<Eigen::Vector3d> window_, side_;
+  std::vector<double> window_z_;
 };
 
 }  // namespace pt::fw

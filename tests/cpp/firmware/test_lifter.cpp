@@ -1,6 +1,8 @@
 // Lifter: ray x plane and the depth-map path (local plane fit, holes, edges).
 #include <gtest/gtest.h>
 
+#include <tuple>
+
 #include "lifter.h"
 
 namespace pt::fw {
@@ -29,19 +31,23 @@ Detection det_at(const Eigen::Vector3d& p) {
   return d;
 }
 
-// Depth map of a plane (z per pixel, metres), optionally a step of `step_m` for x >= step_x.
-std::shared_ptr<DepthMap> plane_depth(const Plane& plane, int step_x = 10000, double step_m = 0) {
+// Depth map of a plane (z per pixel, metres) on a w x h grid registered to the
+// IR image, optionally a step of `step_m` for x >= step_x.
+std::shared_ptr<DepthMap> plane_depth(const Plane& plane, int step_x = 10000, double step_m = 0,
+                                      int w = 160, int h = 90) {
   auto map = std::make_shared<DepthMap>();
-  map->width = 160;  // a quarter of the IR resolution, as the phone's depth map
-  map->height = 90;
-  map->z_m.resize(160 * 90);
-  for (int y = 0; y < 90; ++y) {
-    for (int x = 0; x < 160; ++x) {
+  map->width = w;  // default: a quarter of the IR resolution, as the phone's depth map
+  map->height = h;
+  map->z_m.resize(static_cast<std::size_t>(w) * h);
+  const double sx = 640.0 / w, sy = 360.0 / h;  // IR pixels per depth pixel
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
       Eigen::Vector2d xy;
-      EXPECT_TRUE(kCam.undistort({(x + 0.5) * 4 - 0.5, (y + 0.5) * 4 - 0.5}, &xy));
+      EXPECT_TRUE(kCam.undistort({(x + 0.5) * sx - 0.5, (y + 0.5) * sy - 0.5}, &xy));
       const Eigen::Vector3d ray(xy.x(), xy.y(), 1.0);
       const double s = plane.d / plane.n.dot(ray);
-      map->z_m[y * 160 + x] = static_cast<float>(s + (x >= step_x ? step_m : 0.0));
+      map->z_m[static_cast<std::size_t>(y) * w + x] =
+          static_cast<float>(s + (x >= step_x ? step_m : 0.0));
     }
   }
   return map;
@@ -49,7 +55,7 @@ std::shared_ptr<DepthMap> plane_depth(const Plane& plane, int step_x = 10000, do
 
 TEST(Lifter, PlaneIntersectionIsExact) {
   const Plane plane = tilted_plane();
-  const Lifter lifter(kCam);
+  Lifter lifter(kCam);
   std::vector<Detection> dets;
   std::vector<Eigen::Vector3d> truth;
   for (double u : {-0.3, 0.0, 0.25}) {
@@ -73,7 +79,7 @@ TEST(Lifter, PlaneIntersectionIsExact) {
 }
 
 TEST(Lifter, NoSurfaceAndGrazingRaysStayUnlifted) {
-  const Lifter lifter(kCam);
+  Lifter lifter(kCam);
   std::vector<Dot> dots;
   uint16_t flags = 0;
   lifter.lift({det_at({0, 0, 1})}, Surface{}, &dots, &flags);
@@ -88,7 +94,7 @@ TEST(Lifter, NoSurfaceAndGrazingRaysStayUnlifted) {
 
 TEST(Lifter, DepthMapLocalPlaneFit) {
   const Plane plane = tilted_plane();
-  const Lifter lifter(kCam);
+  Lifter lifter(kCam);
   Surface s;
   s.depth = plane_depth(plane);
   std::vector<Detection> dets;
@@ -107,9 +113,31 @@ TEST(Lifter, DepthMapLocalPlaneFit) {
   }
 }
 
+TEST(Lifter, DepthGridOfAnotherSizeIsBackProjectedAfresh) {
+  // The lifter keeps the back-projection of the last depth grid; a grid of
+  // another size (a phone that changes its depth resolution) must not reuse it.
+  const Plane near_plane = tilted_plane();
+  Plane far_plane = near_plane;
+  far_plane.d *= 1.5;
+  Lifter lifter(kCam);
+  const Eigen::Vector3d r(0.2, -0.05, 1.0);
+  for (const auto& [plane, w, h] :
+       {std::tuple{near_plane, 160, 90}, std::tuple{far_plane, 320, 180},
+        std::tuple{near_plane, 80, 45}, std::tuple{far_plane, 160, 90}}) {
+    const Eigen::Vector3d p = r * (plane.d / plane.n.dot(r));
+    Surface s;
+    s.depth = plane_depth(plane, 10000, 0, w, h);
+    std::vector<Dot> dots;
+    uint16_t flags = 0;
+    lifter.lift({det_at(p)}, s, &dots, &flags);
+    ASSERT_EQ(dots[0].quality, kDotLifted | kDotFromDepth) << w << "x" << h;
+    for (int k = 0; k < 3; ++k) EXPECT_NEAR(dots[0].point_m[k], p[k], 1e-4) << w << "x" << h;
+  }
+}
+
 TEST(Lifter, DepthHolesFallBackToThePlaneAndEdgesAreFlagged) {
   const Plane plane = tilted_plane();
-  const Lifter lifter(kCam);
+  Lifter lifter(kCam);
   const Eigen::Vector3d r(0.0, 0.1, 1.0);
   const Eigen::Vector3d p = r * (plane.d / plane.n.dot(r));
   const Detection d = det_at(p);
