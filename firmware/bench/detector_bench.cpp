@@ -2,7 +2,10 @@
 // prints one JSON line per frame: {"frame", "ms", "dots": [[u, v, peak_snr, border], ...]}.
 //
 //   pt_detector_bench DIR [--detector ours|opencv] [--reps N] [--config FILE] [--opencv-k K]
+//                     [--exact 1]
 // --reps repeats each frame N times and reports the median time (ms, one core).
+// --exact 1 (ours only) prints every Detection field at full precision (%.17g, round-trips):
+// [u, v, intensity, peak, peak_snr, eccentricity, area, saturated, border], to compare runs.
 // "opencv" is the paper's pipeline: CLAHE (clip 5, 40x40 px tiles), global
 // threshold at mean + K * stddev of the normalised image (K = 3), 8-connected
 // components with stats, intensity-weighted centroids on the input.
@@ -27,6 +30,15 @@ struct Found {
   double u, v, snr;
   int border;  // the blob touches the image border (kDotImageBorder)
 };
+
+void print_exact(const std::vector<pt::fw::Detection>& dets) {
+  for (std::size_t k = 0; k < dets.size(); ++k) {
+    const pt::fw::Detection& d = dets[k];
+    std::printf("%s[%.17g, %.17g, %.17g, %.17g, %.17g, %.17g, %d, %d, %d]", k ? ", " : "", d.u_px,
+                d.v_px, d.intensity, d.peak, d.peak_snr, d.eccentricity, d.area_px,
+                d.saturated ? 1 : 0, d.border ? 1 : 0);
+  }
+}
 
 #ifdef PT_HAVE_OPENCV
 // The paper's CLAHE pipeline as a reference.
@@ -78,12 +90,13 @@ int main(int argc, char** argv) {
   if (argc < 2) {
     std::fprintf(stderr,
                  "usage: pt_detector_bench DIR [--detector ours|opencv] [--reps N] "
-                 "[--config FILE]\n");
+                 "[--config FILE] [--opencv-k K] [--exact 1]\n");
     return 2;
   }
   std::string dir = argv[1], which = "ours", config;
   int reps = 5;
   double opencv_k = 3.0;
+  bool exact = false;
   for (int i = 2; i + 1 < argc; i += 2) {
     const std::string a = argv[i];
     if (a == "--detector")
@@ -94,6 +107,8 @@ int main(int argc, char** argv) {
       config = argv[i + 1];
     else if (a == "--opencv-k")
       opencv_k = std::atof(argv[i + 1]);
+    else if (a == "--exact")
+      exact = std::atoi(argv[i + 1]) != 0;
   }
   try {
     pt::fw::DetectorParams params;
@@ -132,9 +147,13 @@ int main(int argc, char** argv) {
       std::nth_element(ms.begin(), ms.begin() + ms.size() / 2, ms.end());
       std::printf("{\"frame\": \"%s\", \"ms\": %.4f, \"dots\": [", f.name.c_str(),
                   ms[ms.size() / 2]);
-      for (std::size_t k = 0; k < found.size(); ++k) {
-        std::printf("%s[%.4f, %.4f, %.2f, %d]", k ? ", " : "", found[k].u, found[k].v, found[k].snr,
-                    found[k].border);
+      if (exact && which == "ours") {
+        print_exact(dets);
+      } else {
+        for (std::size_t k = 0; k < found.size(); ++k) {
+          std::printf("%s[%.4f, %.4f, %.2f, %d]", k ? ", " : "", found[k].u, found[k].v,
+                      found[k].snr, found[k].border);
+        }
       }
       std::printf("]}\n");
     }
