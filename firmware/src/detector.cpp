@@ -306,28 +306,36 @@ PT_PIXEL_LOOPS void Detector::open_background() {
   }
 }
 
-int32_t Detector::median_of_samples(const int32_t* v, int n, int32_t lo, int32_t hi) {
-  // The element of rank n / 2 (what nth_element gives) by one radix step: a
-  // histogram of the top bits of (v - lo) finds the bin holding that rank,
-  // then only that bin's few samples are ordered. No data-dependent branches
-  // over the whole tile (nth_element's partitions mispredict on noise).
-  const uint32_t range = static_cast<uint32_t>(hi - lo);
-  int shift = 0;
-  while ((range >> shift) >= 256u) ++shift;
-  uint32_t count[256] = {0};
-  for (int k = 0; k < n; ++k) ++count[static_cast<uint32_t>(v[k] - lo) >> shift];
-  std::size_t rank = static_cast<std::size_t>(n / 2);
-  uint32_t bin = 0;
-  while (rank >= count[bin]) rank -= count[bin++];
-  bin_.clear();
-  for (int k = 0; k < n; ++k) {
-    if ((static_cast<uint32_t>(v[k] - lo) >> shift) == bin) bin_.push_back(v[k]);
-  }
-  std::nth_element(bin_.begin(), bin_.begin() + static_cast<std::ptrdiff_t>(rank), bin_.end());
-  return bin_[rank];
+namespace {
+
+// Number of v[0..n) that are <= c.
+inline int count_le(const int32_t* __restrict v, int n, int32_t c) {
+  int k = 0;
+  for (int i = 0; i < n; ++i) k += v[i] <= c;
+  return k;
 }
 
-void Detector::tile_statistics() {
+// Element of rank n / 2 of v[0..n) (what nth_element gives), n >= 1, known to
+// lie in [lo, hi]: the least c with more than n / 2 samples <= c, by bisection
+// on c. Each step is one branch-free count over the tile (vectorised), so the
+// cost is log2(hi - lo) short passes whatever the samples' distribution.
+inline int32_t median_of_samples(const int32_t* v, int n, int32_t lo, int32_t hi) {
+  const int rank = n / 2;
+  int32_t below = lo - 1, at = hi;  // count_le(below) <= rank < count_le(at)
+  while (at - below > 1) {
+    const int32_t mid = below + (at - below) / 2;
+    if (count_le(v, n, mid) > rank) {
+      at = mid;
+    } else {
+      below = mid;
+    }
+  }
+  return at;
+}
+
+}  // namespace
+
+PT_PIXEL_LOOPS void Detector::tile_statistics() {
   const int t = params_.tile_px;
   gx_ = (width_ + t - 1) / t;
   gy_ = (height_ + t - 1) / t;
@@ -335,15 +343,16 @@ void Detector::tile_statistics() {
   tile_thr_.assign(tile_bg_.size(), 0);
   tile_sigma_.assign(tile_bg_.size(), 0);
   // Samples per tile: every other row, every 4th column (staggered by 2).
-  samples_.resize(static_cast<std::size_t>((t + 1) / 2) * ((t + 3) / 4) + 1);
+  const std::size_t cap = static_cast<std::size_t>((t + 1) / 2) * ((t + 3) / 4) + 1;
+  samples_.resize(cap);
+  squares_.resize(cap);
   // Noise floor in S units (u12 / 16).
   const float floor_sigma = static_cast<float>(params_.noise_floor_dn) / scale8_ * 16.0f;
   for (int ty = 0; ty < gy_; ++ty) {
     for (int tx = 0; tx < gx_; ++tx) {
-      int32_t* const smp = samples_.data();
+      int32_t* __restrict const smp = samples_.data();
+      uint32_t* __restrict const sq = squares_.data();
       int n = 0;
-      int32_t lo = 0, hi = 0;
-      int64_t s1 = 0, s2 = 0;  // sums of v and v^2 (exact: |v| < 2^16, n < 2^16)
       const int y1 = std::min(height_, (ty + 1) * t), x1 = std::min(width_, (tx + 1) * t);
       for (int y = ty * t; y < y1; y += 2) {
         const uint16_t* sm = &smooth_[static_cast<std::size_t>(y) * width_];
@@ -353,35 +362,45 @@ void Detector::tile_statistics() {
         }
       }
       if (n == 0) smp[n++] = 0;
-      lo = hi = smp[0];
+      // Sums of v and v^2, exact: |v| < 2^16, so v^2 fits uint32 (taken modulo
+      // 2^32, which is exact) and the sums int64 / uint64.
+      int32_t lo = smp[0], hi = smp[0];
+      int64_t s1 = 0;
+      uint64_t s2 = 0;
       for (int k = 0; k < n; ++k) {
         const int32_t v = smp[k];
+        const uint32_t uv = static_cast<uint32_t>(v);
+        sq[k] = uv * uv;
         lo = std::min(lo, v);
         hi = std::max(hi, v);
         s1 += v;
-        s2 += static_cast<int64_t>(v) * v;
+        s2 += sq[k];
       }
       // Offset: median; noise: standard deviation clipped at 3 sigma, twice.
-      const float median = static_cast<float>(median_of_samples(smp, n, lo, hi));
       double centre = static_cast<double>(s1) / n;
       double sd = std::sqrt(std::max(0.0, static_cast<double>(s2) / n - centre * centre));
+      // The median lies within one standard deviation of the mean (one more
+      // unit each side covers the rounding of centre and sd).
+      const int32_t m_lo = std::max(lo, static_cast<int32_t>(std::floor(centre - sd)) - 1);
+      const int32_t m_hi = std::min(hi, static_cast<int32_t>(std::ceil(centre + sd)) + 1);
+      const float median = static_cast<float>(median_of_samples(smp, n, m_lo, m_hi));
       centre = median;
       for (int it = 0; it < 2; ++it) {
         const int clip_lo = static_cast<int>(std::ceil(centre - 3.0 * sd));
         const int clip_hi = static_cast<int>(std::floor(centre + 3.0 * sd));
-        s1 = s2 = 0;
-        int64_t cnt = 0;
+        int64_t c1 = 0;
+        uint64_t c2 = 0;
+        int cnt = 0;
         for (int k = 0; k < n; ++k) {
           const int32_t v = smp[k];
-          if (v >= clip_lo && v <= clip_hi) {
-            s1 += v;
-            s2 += static_cast<int64_t>(v) * v;
-            ++cnt;
-          }
+          const bool in = (v >= clip_lo) & (v <= clip_hi);
+          c1 += in ? v : 0;
+          c2 += in ? sq[k] : 0u;
+          cnt += in;
         }
         if (cnt < 2) break;
-        centre = static_cast<double>(s1) / cnt;
-        sd = std::sqrt(std::max(0.0, static_cast<double>(s2) / cnt - centre * centre));
+        centre = static_cast<double>(c1) / cnt;
+        sd = std::sqrt(std::max(0.0, static_cast<double>(c2) / cnt - centre * centre));
       }
       const float sigma = std::max(static_cast<float>(sd), floor_sigma);
       const std::size_t i = static_cast<std::size_t>(ty) * gx_ + tx;
@@ -395,11 +414,16 @@ void Detector::tile_statistics() {
   // The threshold interpolated along x once per tile row, rounded down (label()
   // interpolates between tile rows); background and noise only where blobs are.
   thr_q_.resize(static_cast<std::size_t>(gy_) * width_);
+  const int* __restrict i0 = col_i0_.data();
+  const int* __restrict i1 = col_i1_.data();
+  const float* __restrict cw = col_w_.data();
   for (int ty = 0; ty < gy_; ++ty) {
+    const float* row = &tile_thr_[static_cast<std::size_t>(ty) * gx_];
+    int32_t* __restrict q = &thr_q_[static_cast<std::size_t>(ty) * width_];
     for (int x = 0; x < width_; ++x) {
-      const float thr = along_x(tile_thr_, ty, x);
-      thr_q_[static_cast<std::size_t>(ty) * width_ + x] =
-          static_cast<int32_t>(std::clamp(std::floor(thr), -65535.0f, 65535.0f));
+      const float a = row[i0[x]], b = row[i1[x]];
+      const float thr = a + cw[x] * (b - a);  // as along_x()
+      q[x] = static_cast<int32_t>(std::clamp(std::floor(thr), -65535.0f, 65535.0f));
     }
   }
 }

@@ -84,8 +84,6 @@ class Detector {
   void tile_statistics();
   // Value of tile row ty at column x, interpolated between tile centres.
   float along_x(const std::vector<float>& tiles, int ty, int x) const;
-  // Median (element of rank n / 2) of v[0..n), n >= 1, whose min and max are lo, hi.
-  int32_t median_of_samples(const int32_t* v, int n, int32_t lo, int32_t hi);
   void label();
   int find(int i);
 
@@ -113,8 +111,8 @@ class Detector {
   std::vector<float> row_w_;
   // Threshold per tile row, interpolated along x, rounded down, S units.
   std::vector<int32_t> thr_q_;
-  std::vector<int32_t> samples_;
-  std::vector<int32_t> bin_;  // samples of the median's histogram bin
+  std::vector<int32_t> samples_;   // S - B at one tile's sample pixels
+  std::vector<uint32_t> squares_;  // their squares
   std::vector<Run> runs_;
 };
 
