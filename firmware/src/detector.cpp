@@ -11,8 +11,11 @@
 // which baseline SSE2 lacks), picked at load time on CPUs that have it.
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
 #define PT_PIXEL_LOOPS __attribute__((target_clones("avx2", "default")))
+// Lambdas of those functions, always inlined so they are built for each clone's target.
+#define PT_INLINE __attribute__((always_inline))
 #else
 #define PT_PIXEL_LOOPS
+#define PT_INLINE
 #endif
 
 namespace pt::fw {
@@ -112,55 +115,61 @@ void Detector::set_dark_frame(const ImageView& dark) {
   }
 }
 
-PT_PIXEL_LOOPS void Detector::load(const ImageView& im) {
-  const std::size_t n = static_cast<std::size_t>(width_) * height_;
-  work_.resize(n);
-  const bool dark =
-      !dark_.empty() && dark_w_ == width_ && dark_h_ == height_ && dark_bits_ == im.bit_depth;
-  for (int y = 0; y < height_; ++y) {
-    uint16_t* out = &work_[static_cast<std::size_t>(y) * width_];
+int Detector::u12_at(const ImageView& im, int x, int y) const {
+  const int v = to_u12(im.at(x, y), im.bit_depth);
+  if (!dark_on_) return v;
+  return std::clamp(v - dark_[static_cast<std::size_t>(y) * width_ + x] + kDarkPedestal, 0, 4095);
+}
+
+PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
+  // One sweep down the frame, each stage a few rows behind the one it reads,
+  // so the rows in reach stay in cache: input row -> u12 (minus dark) ->
+  // horizontal sums (a ring of rows) -> S row y; the opening's rows for row
+  // y - R; B row y - 2R. Only S and B are whole images.
+  const int w = width_, h = height_;
+  const std::size_t n = static_cast<std::size_t>(w) * h;
+  smooth_.resize(n);
+  back_.resize(n);
+  row_u12_.resize(static_cast<std::size_t>(w));
+
+  // Input row y in u12 (minus dark + pedestal), into row_u12_.
+  auto load_row = [&](int y) PT_INLINE {
+    uint16_t* __restrict out = row_u12_.data();
     const uint8_t* row = im.data + static_cast<std::size_t>(y) * im.stride_bytes;
     if (im.bit_depth == 8) {
-      for (int x = 0; x < width_; ++x) out[x] = static_cast<uint16_t>(row[x] << 4);
+      for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(row[x] << 4);
     } else {
       const auto* r16 = reinterpret_cast<const uint16_t*>(row);
-      for (int x = 0; x < width_; ++x) out[x] = static_cast<uint16_t>(r16[x] >> 4);
+      for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(r16[x] >> 4);
     }
-    if (dark) {
-      const uint16_t* d = &dark_[static_cast<std::size_t>(y) * width_];
-      for (int x = 0; x < width_; ++x) {
+    if (dark_on_) {
+      const uint16_t* __restrict d = &dark_[static_cast<std::size_t>(y) * w];
+      for (int x = 0; x < w; ++x) {
         const int v = static_cast<int>(out[x]) - d[x] + kDarkPedestal;
         out[x] = static_cast<uint16_t>(std::clamp(v, 0, 4095));
       }
     }
-  }
-}
+  };
 
-PT_PIXEL_LOOPS void Detector::smooth() {
   // S = K (x) K * work with integer weights summing to 16 (S in u12 / 16).
   //   binomial 3x3: [1 2 1] x [1 2 1]; box 3x3: [1 1 1] x [1 1 1] * 16/9 (rounded);
   //   box 5x5: [1 1 1 1 1]^2 * 16/25; none: 16 * work.
-  const std::size_t n = static_cast<std::size_t>(width_) * height_;
-  smooth_.resize(n);
-  tmp_.resize(n);
   const int mode = params_.smooth;
-  if (mode == 0) {
-    for (std::size_t i = 0; i < n; ++i) smooth_[i] = static_cast<uint16_t>(work_[i] << 4);
-    return;
-  }
-  const int r = mode == 2 ? 2 : 1;
-  const int w = width_;
-  // Horizontal sums (no normalisation yet): binomial weights 1 2 1 (sum 4), box all 1.
-  for (int y = 0; y < height_; ++y) {
-    const uint16_t* in = &work_[static_cast<std::size_t>(y) * w];
-    uint16_t* out = &tmp_[static_cast<std::size_t>(y) * w];
+  const int rs = mode == 0 ? 0 : mode == 2 ? 2 : 1;
+  const int ns = 2 * rs + 1;  // rows of horizontal sums in the ring
+  hsum_.resize(static_cast<std::size_t>(ns) * w);
+  auto hsum_row = [&](int y) PT_INLINE {
+    // Horizontal sums (no normalisation yet): binomial weights 1 2 1 (sum 4), box all 1.
+    load_row(y);
+    const uint16_t* __restrict in = row_u12_.data();
+    uint16_t* __restrict out = &hsum_[static_cast<std::size_t>(y % ns) * w];
     auto at = [&](int x) { return static_cast<int>(in[std::clamp(x, 0, w - 1)]); };
     auto edge = [&](int x) {
       int acc = 0;
       if (mode == 3)
         acc = at(x - 1) + 2 * at(x) + at(x + 1);
       else
-        for (int i = -r; i <= r; ++i) acc += at(x + i);
+        for (int i = -rs; i <= rs; ++i) acc += at(x + i);
       return acc;
     };
     // Sums stay below 65536: binomial <= 4 * 4095, box <= 5 * 4095.
@@ -168,28 +177,36 @@ PT_PIXEL_LOOPS void Detector::smooth() {
       for (int x = 1; x < w - 1; ++x) {
         out[x] = static_cast<uint16_t>(in[x - 1] + 2 * in[x] + in[x + 1]);
       }
-    } else if (r == 1) {
+    } else if (rs == 1) {
       for (int x = 1; x < w - 1; ++x) out[x] = static_cast<uint16_t>(in[x - 1] + in[x] + in[x + 1]);
     } else {
       for (int x = 2; x < w - 2; ++x) {
         out[x] = static_cast<uint16_t>(in[x - 2] + in[x - 1] + in[x] + in[x + 1] + in[x + 2]);
       }
     }
-    for (int x = 0; x < std::min(r, w); ++x) out[x] = static_cast<uint16_t>(edge(x));
-    for (int x = std::max(r, w - r); x < w; ++x) out[x] = static_cast<uint16_t>(edge(x));
-  }
-  // Vertical pass and normalisation to a total weight of 16.
-  for (int y = 0; y < height_; ++y) {
-    uint16_t* out = &smooth_[static_cast<std::size_t>(y) * w];
+    for (int x = 0; x < std::min(rs, w); ++x) out[x] = static_cast<uint16_t>(edge(x));
+    for (int x = std::max(rs, w - rs); x < w; ++x) out[x] = static_cast<uint16_t>(edge(x));
+  };
+  int next_hsum = 0;  // first row not yet in the ring
+  auto smooth_row = [&](int y) PT_INLINE {
+    uint16_t* __restrict out = &smooth_[static_cast<std::size_t>(y) * w];
+    if (mode == 0) {
+      load_row(y);
+      const uint16_t* __restrict in = row_u12_.data();
+      for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(in[x] << 4);
+      return;
+    }
+    for (const int last = std::min(h - 1, y + rs); next_hsum <= last;) hsum_row(next_hsum++);
+    // Vertical pass and normalisation to a total weight of 16.
     const uint16_t* rows[5];
-    for (int i = -r; i <= r; ++i) {
-      rows[i + r] = &tmp_[static_cast<std::size_t>(std::clamp(y + i, 0, height_ - 1)) * w];
+    for (int i = -rs; i <= rs; ++i) {
+      rows[i + rs] = &hsum_[static_cast<std::size_t>(std::clamp(y + i, 0, h - 1) % ns) * w];
     }
     if (mode == 3) {  // weights total 16 already
       for (int x = 0; x < w; ++x) {
         out[x] = static_cast<uint16_t>(rows[0][x] + 2 * rows[1][x] + rows[2][x]);
       }
-    } else if (r == 1) {  // total 9 -> 16
+    } else if (rs == 1) {  // total 9 -> 16
       for (int x = 0; x < w; ++x) {
         const uint32_t acc = static_cast<uint32_t>(rows[0][x]) + rows[1][x] + rows[2][x];
         out[x] = static_cast<uint16_t>((acc * 16u + 4u) / 9u);
@@ -201,13 +218,12 @@ PT_PIXEL_LOOPS void Detector::smooth() {
         out[x] = static_cast<uint16_t>((acc * 16u + 12u) / 25u);
       }
     }
-  }
-}
+  };
 
-PT_PIXEL_LOOPS void Detector::open_background() {
-  // Grey opening (erosion then dilation) with a square of side k = 2R + 1; borders
-  // replicate. Each is separable and its two axes commute, so the order is: erode
-  // columns, then per row erode and dilate (in cache), then dilate columns.
+  // B = grey opening (erosion then dilation) of S with a square of side
+  // k = 2R + 1; borders replicate. Each is separable and its two axes commute,
+  // so per row: erode columns (into a padded row), erode and dilate the row,
+  // then dilate columns over a ring of 2R + 1 such rows.
   // Rows: a running extremum over k samples by doubling: e_2p[i] = ext(e_p[i],
   // e_p[i + p]) spans 2p samples, and k = ext(e_p[i], e_p[i + k - p]) for the
   // largest p <= k, so ~log2(k) + 1 operations per pixel whatever R is.
@@ -215,21 +231,16 @@ PT_PIXEL_LOOPS void Detector::open_background() {
   const int k = 2 * r + 1;
   int p_max = 1;
   while (2 * p_max <= k) p_max *= 2;
-  const int w = width_, h = height_;
-  const std::size_t n = static_cast<std::size_t>(w) * h;
-  back_.resize(n);
-  tmp_.resize(n);
-  // A padded copy (r replicated samples each side) in ext_a_, doubled into ext_b_ and back.
-  ext_a_.resize(static_cast<std::size_t>(w + 2 * r));
+  const int len = w + 2 * r;  // a padded row: r replicated samples each side
+  ext_a_.resize(static_cast<std::size_t>(len));
   ext_b_.resize(ext_a_.size());
-  ext_row_.resize(static_cast<std::size_t>(w));
-  auto row_ext = [&](const uint16_t* __restrict src, uint16_t* __restrict dst, bool take_min) {
-    const int len = w + 2 * r;
-    uint16_t* a = ext_a_.data();
-    uint16_t* b = ext_b_.data();
-    std::fill(a, a + r, src[0]);
-    std::copy(src, src + w, a + r);
-    std::fill(a + r + w, a + len, src[w - 1]);
+  ext_c_.resize(ext_a_.size());
+  opened_.resize(static_cast<std::size_t>(k) * w);
+  // Running extremum of the padded row in `a` (its middle w samples set) into
+  // dst[0..w); b is scratch of the same size, dst is neither.
+  auto row_ext = [&](uint16_t* a, uint16_t* b, uint16_t* __restrict dst, bool take_min) PT_INLINE {
+    std::fill(a, a + r, a[r]);
+    std::fill(a + r + w, a + len, a[r + w - 1]);
     int span = len;  // valid samples of the current level
     for (int p = 1; p < p_max; p *= 2) {
       span -= p;
@@ -250,34 +261,48 @@ PT_PIXEL_LOOPS void Detector::open_background() {
       for (int x = 0; x < w; ++x) dst[x] = std::max(q[x], q[x + off]);
     }
   };
-  // Columns: the 2R + 1 rows around each row (clamped) folded into it; the
-  // rows in reach stay in cache, so this beats doubling whole rows.
-  auto pass_v = [&](const std::vector<uint16_t>& in, std::vector<uint16_t>& out, bool take_min) {
-    for (int y = 0; y < h; ++y) {
-      uint16_t* __restrict dst = &out[static_cast<std::size_t>(y) * w];
-      const uint16_t* __restrict src = &in[static_cast<std::size_t>(y) * w];
-      std::copy(src, src + w, dst);
-      for (int i = 1; i <= r; ++i) {
-        const uint16_t* __restrict a = &in[static_cast<std::size_t>(std::max(y - i, 0)) * w];
-        const uint16_t* __restrict b = &in[static_cast<std::size_t>(std::min(y + i, h - 1)) * w];
-        if (take_min) {
-          for (int x = 0; x < w; ++x) dst[x] = std::min(dst[x], std::min(a[x], b[x]));
-        } else {
-          for (int x = 0; x < w; ++x) dst[x] = std::max(dst[x], std::max(a[x], b[x]));
-        }
-      }
-    }
+  // dst = extremum of the rows of `img` (a ring of `ring` rows, or 0: whole
+  // image) within r of row y (clamped), two pairs of rows a pass.
+  auto col_ext = [&](const uint16_t* img, int ring, int y, uint16_t* __restrict dst, auto ext)
+                     PT_INLINE {
+                       auto row = [&](int j) PT_INLINE {
+                         const int c = std::clamp(j, 0, h - 1);
+                         return &img[static_cast<std::size_t>(ring ? c % ring : c) * w];
+                       };
+                       for (int i = 1; i <= r; i += 2) {
+                         const uint16_t* __restrict a = row(y - i);
+                         const uint16_t* __restrict b = row(y + i);
+                         const uint16_t* __restrict c = row(y - std::min(i + 1, r));
+                         const uint16_t* __restrict d = row(y + std::min(i + 1, r));
+                         if (i == 1) {
+                           const uint16_t* __restrict e = row(y);
+                           for (int x = 0; x < w; ++x)
+                             dst[x] = ext(ext(e[x], ext(a[x], b[x])), ext(c[x], d[x]));
+                         } else {
+                           for (int x = 0; x < w; ++x)
+                             dst[x] = ext(ext(dst[x], ext(a[x], b[x])), ext(c[x], d[x]));
+                         }
+                       }
+                     };
+  const auto lower = [](uint16_t p, uint16_t q) PT_INLINE { return std::min(p, q); };
+  const auto upper = [](uint16_t p, uint16_t q) PT_INLINE { return std::max(p, q); };
+  auto open_row = [&](int y) PT_INLINE {
+    col_ext(smooth_.data(), 0, y, ext_a_.data() + r, lower);
+    row_ext(ext_a_.data(), ext_b_.data(), ext_c_.data() + r, true);
+    row_ext(ext_c_.data(), ext_b_.data(), &opened_[static_cast<std::size_t>(y % k) * w], false);
   };
-  pass_v(smooth_, back_, true);
-  for (int y = 0; y < h; ++y) {
-    const std::size_t row = static_cast<std::size_t>(y) * w;
-    row_ext(&back_[row], ext_row_.data(), true);
-    row_ext(ext_row_.data(), &tmp_[row], false);
+  for (int y = 0; y < h + 2 * r; ++y) {
+    if (y < h) smooth_row(y);
+    if (y >= r && y - r < h) open_row(y - r);
+    if (y >= 2 * r) {
+      col_ext(opened_.data(), k, y - 2 * r, &back_[static_cast<std::size_t>(y - 2 * r) * w], upper);
+    }
   }
-  pass_v(tmp_, back_, false);
+
   // Box mean of side 2b + 1 over the opening (rows, then columns; borders replicate).
   const int b = params_.background_smooth;
   if (b == 0) return;
+  tmp_.resize(n);
   const uint32_t n2 = static_cast<uint32_t>(2 * b + 1);
   for (int y = 0; y < height_; ++y) {
     const uint16_t* __restrict src = &back_[static_cast<std::size_t>(y) * w];
@@ -506,9 +531,9 @@ void Detector::detect(const ImageView& image, std::vector<Detection>* out, bool*
   const uint32_t full_scale = std::max<uint32_t>(image.full_scale, 1);
   // 8-bit DN per u12: input DN per u12 is 1/16 (8-bit) or 16 (16-bit).
   scale8_ = 255.0f / static_cast<float>(full_scale) * (image.bit_depth == 8 ? 1.0f / 16 : 16.0f);
-  load(image);
-  smooth();
-  open_background();
+  dark_on_ =
+      !dark_.empty() && dark_w_ == width_ && dark_h_ == height_ && dark_bits_ == image.bit_depth;
+  filter(image);
   tile_statistics();
   label();
 
@@ -519,7 +544,6 @@ void Detector::detect(const ImageView& image, std::vector<Detection>* out, bool*
     const int y = run.y;
     const float wy = row_w_[y];
     const int ta = row_i0_[y], tb = row_i1_[y];
-    const uint16_t* w = &work_[static_cast<std::size_t>(y) * width_];
     const uint16_t* bk = &back_[static_cast<std::size_t>(y) * width_];
     if (!b.used) {
       b.used = true;
@@ -531,7 +555,7 @@ void Detector::detect(const ImageView& image, std::vector<Detection>* out, bool*
       // Background under the dot, u12: (opening + residual offset) / 16.
       const float ba = along_x(tile_bg_, ta, x), bb = along_x(tile_bg_, tb, x);
       const float bg = (static_cast<float>(bk[x]) + ba + wy * (bb - ba)) * (1.0f / 16);
-      const float v = static_cast<float>(w[x]) - bg;
+      const float v = static_cast<float>(u12_at(image, x, y)) - bg;
       if (v > b.peak) {
         const float sa = along_x(tile_sigma_, ta, x), sb = along_x(tile_sigma_, tb, x);
         b.peak = v;

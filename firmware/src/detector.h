@@ -78,9 +78,10 @@ class Detector {
     int y, x0, x1;  // inclusive
     int parent;
   };
-  void load(const ImageView& image);
-  void smooth();
-  void open_background();
+  // Fills S (smooth_) and B (back_) from the input, minus the dark frame when dark_on_.
+  void filter(const ImageView& image);
+  // Working value of input pixel (x, y): u12 minus dark (+ pedestal) when dark_on_.
+  int u12_at(const ImageView& image, int x, int y) const;
   void tile_statistics();
   // Value of tile row ty at column x, interpolated between tile centres.
   float along_x(const std::vector<float>& tiles, int ty, int x) const;
@@ -95,13 +96,15 @@ class Detector {
   std::vector<uint16_t> dark_;  // u12
   int dark_w_ = 0, dark_h_ = 0;
   int dark_bits_ = 0;
-  std::vector<uint16_t> work_;           // input (minus dark + pedestal), u12
-  std::vector<uint16_t> tmp_;            // separable-filter scratch
-  std::vector<uint16_t> smooth_;         // detection image S, u12 / 16
-  std::vector<uint16_t> back_;           // opening of S, u12 / 16
-  std::vector<uint16_t> ext_a_, ext_b_;  // running-extremum levels of one padded row
-  std::vector<uint16_t> ext_row_;        // one row between erosion and dilation
-  std::vector<uint8_t> mask_;            // one row of the threshold mask, 8 zero bytes of padding
+  bool dark_on_ = false;                         // the dark frame fits this frame
+  std::vector<uint16_t> row_u12_;                // one input row (minus dark + pedestal), u12
+  std::vector<uint16_t> hsum_;                   // ring of horizontal-sum rows of the smoothing
+  std::vector<uint16_t> smooth_;                 // detection image S, u12 / 16
+  std::vector<uint16_t> back_;                   // opening of S, u12 / 16
+  std::vector<uint16_t> ext_a_, ext_b_, ext_c_;  // padded rows of the opening's row pass
+  std::vector<uint16_t> opened_;                 // ring of 2R + 1 rows, eroded and row-dilated
+  std::vector<uint16_t> tmp_;                    // background_smooth scratch (whole image)
+  std::vector<uint8_t> mask_;  // one row of the threshold mask, 8 zero bytes of padding
   // Tile grid: per-tile background offset, threshold and noise, interpolation weights.
   int gx_ = 0, gy_ = 0;
   std::vector<float> tile_bg_, tile_thr_, tile_sigma_;
