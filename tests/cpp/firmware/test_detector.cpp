@@ -145,6 +145,42 @@ TEST(Detector, DarkFrameRemovesStaticBrightSpots) {
   EXPECT_NEAR(out[0].v_px, 60.7, 0.15);
 }
 
+// The dark frame is subtracted from every pixel before anything else: with
+// it, a frame gives exactly the detections (centroids, intensities, peaks) of
+// the frame minus the dark frame plus the 16 DN pedestal, taken without it.
+TEST(Detector, DarkFrameSubtractionEqualsSubtractingItFirst) {
+  const std::vector<TrueDot> glint = {{100.3, 100.6, 80}};
+  const cv::Mat dark = test::render_dots(320, 200, glint, 1.0, 15, 15, 0, 1.0, 5);
+  std::vector<TrueDot> scene = glint;
+  scene.push_back({200.2, 60.7, 50});
+  scene.push_back({40.6, 150.1, 35});
+  const cv::Mat lit = test::render_dots(320, 200, scene, 1.0, 15, 15, 0, 1.0, 6);
+  cv::Mat diff;
+  cv::subtract(lit, dark, diff, cv::noArray(), CV_16S);
+  diff += 16;
+  double lo = 0, hi = 0;
+  cv::minMaxLoc(diff, &lo, &hi);
+  ASSERT_GE(lo, 0);  // no clipping on either side
+  ASSERT_LT(hi, 255);
+  cv::Mat pre;
+  diff.convertTo(pre, CV_8U);
+  Detector with_dark, without;
+  with_dark.set_dark_frame(view_of(dark, 255));
+  std::vector<Detection> a, b;
+  with_dark.detect(view_of(lit, 255), &a);
+  without.detect(view_of(pre, 255), &b);
+  ASSERT_EQ(a.size(), 2u);
+  ASSERT_EQ(b.size(), a.size());
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].u_px, b[i].u_px);
+    EXPECT_EQ(a[i].v_px, b[i].v_px);
+    EXPECT_EQ(a[i].intensity, b[i].intensity);
+    EXPECT_EQ(a[i].peak, b[i].peak);
+    EXPECT_EQ(a[i].peak_snr, b[i].peak_snr);
+    EXPECT_EQ(a[i].area_px, b[i].area_px);
+  }
+}
+
 TEST(Detector, FlagsSaturationAndBorderAndRejectsStreaks) {
   cv::Mat im = test::render_dots(320, 200, {{50, 50, 400}, {0.2, 120, 60}, {150, 150, 50}}, 1.0, 10,
                                  10, 0, 1.0, 3);
