@@ -469,39 +469,72 @@ int Detector::find(int i) {
 
 PT_PIXEL_LOOPS void Detector::label() {
   runs_.clear();
-  mask_.assign(static_cast<std::size_t>(width_) + 8, 0);
+  const int w = width_;
+  mask_.assign(static_cast<std::size_t>(w) + 32, 0);
+  words_.resize(static_cast<std::size_t>(w + 7) / 8);
+  pre_.resize(static_cast<std::size_t>(w));
+  int pre_i0 = -1, pre_i1 = -1;      // tile rows pre_ was made for
   int prev_begin = 0, prev_end = 0;  // runs of the previous row
   for (int y = 0; y < height_; ++y) {
     const float wy = row_w_[y];
-    const uint16_t* sm = &smooth_[static_cast<std::size_t>(y) * width_];
-    const uint16_t* bk = &back_[static_cast<std::size_t>(y) * width_];
+    const uint16_t* __restrict sm = &smooth_[static_cast<std::size_t>(y) * w];
+    const uint16_t* __restrict bk = &back_[static_cast<std::size_t>(y) * w];
     // Pixel is set when S - B > thr, i.e. S > B + floor(thr) (integers).
-    const int32_t* __restrict qa = &thr_q_[static_cast<std::size_t>(row_i0_[y]) * width_];
-    const int32_t* __restrict qb = &thr_q_[static_cast<std::size_t>(row_i1_[y]) * width_];
+    const int32_t* __restrict qa = &thr_q_[static_cast<std::size_t>(row_i0_[y]) * w];
+    const int32_t* __restrict qb = &thr_q_[static_cast<std::size_t>(row_i1_[y]) * w];
     const int wq = static_cast<int>(wy * 256.0f + 0.5f);  // 8-bit fixed-point weight
-    // Mask row (1 = set; S <= 65535, so B + thr needs only its lower clamp), then
-    // runs: most of a frame is background, so 8 mask bytes at a time are skipped
-    // while they are all clear (the row is zero-padded).
+    // Prefilter in 16-bit lanes: S - B > thr >= t = min(qa, qb) (wq is in
+    // [0, 256]) implies S/2 - B/2 (rounded down each) > floor(t / 2) - 1, the
+    // bound in pre_, the same for all rows between these two tile rows.
+    int16_t* __restrict pre = pre_.data();
+    if (row_i0_[y] != pre_i0 || row_i1_[y] != pre_i1) {
+      pre_i0 = row_i0_[y];
+      pre_i1 = row_i1_[y];
+      for (int x = 0; x < w; ++x) {
+        pre[x] = static_cast<int16_t>(std::max((std::min(qa[x], qb[x]) >> 1) - 1, -32768));
+      }
+    }
     uint8_t* __restrict m = mask_.data();
-    const int w = width_;
     for (int x = 0; x < w; ++x) {
-      const int thr = qa[x] + (((qb[x] - qa[x]) * wq) >> 8);
-      m[x] = static_cast<uint8_t>(static_cast<int>(sm[x]) > std::max(bk[x] + thr, 0));
+      const auto d = static_cast<int16_t>((sm[x] >> 1) - (bk[x] >> 1));
+      m[x] = static_cast<uint8_t>(d > pre[x]);
+    }
+    // The exact mask (1 = set; S <= 65535, so B + thr needs only its lower
+    // clamp) in the 8-pixel words the prefilter left not all clear: most of a
+    // frame is background, so 32 mask bytes at a time are skipped while they
+    // are all clear (the row is zero-padded). Set pixels lie in the listed
+    // words only, so runs are looked for there.
+    int n_words = 0;
+    for (int b0 = 0; b0 < w; b0 += 32) {
+      uint64_t word[4];
+      std::memcpy(word, m + b0, sizeof(word));
+      if ((word[0] | word[1] | word[2] | word[3]) == 0) continue;
+      for (int k = 0; k < 4; ++k) {
+        if (word[k] == 0) continue;
+        const int x0 = b0 + 8 * k;
+        uint8_t any = 0;
+        for (int x = x0; x < std::min(x0 + 8, w); ++x) {
+          const int thr = qa[x] + (((qb[x] - qa[x]) * wq) >> 8);
+          m[x] = static_cast<uint8_t>(static_cast<int>(sm[x]) > std::max(bk[x] + thr, 0));
+          any |= m[x];
+        }
+        if (any) words_[n_words++] = x0;
+      }
     }
     const int begin = static_cast<int>(runs_.size());
     int x = 0;
-    while (x < width_) {
-      uint64_t word;
-      std::memcpy(&word, m + x, sizeof(word));
-      if (word == 0) {
-        x += 8;
-        continue;
+    for (int k = 0; k < n_words; ++k) {
+      x = std::max(x, words_[k]);
+      while (x < words_[k] + 8) {
+        if (!m[x]) {
+          ++x;
+          continue;
+        }
+        const int x0 = x;
+        while (m[x]) ++x;  // may run on into the next listed words
+        const int id = static_cast<int>(runs_.size());
+        runs_.push_back(Run{y, x0, x - 1, id});
       }
-      while (!m[x]) ++x;
-      const int x0 = x;
-      while (m[x]) ++x;
-      const int id = static_cast<int>(runs_.size());
-      runs_.push_back(Run{y, x0, x - 1, id});
     }
     const int end = static_cast<int>(runs_.size());
     // 8-connectivity: runs overlap when [x0-1, x1+1] meets the other run.

@@ -104,7 +104,8 @@ class Detector {
   std::vector<uint16_t> ext_a_, ext_b_, ext_c_;  // padded rows of the opening's row pass
   std::vector<uint16_t> opened_;                 // ring of 2R + 1 rows, eroded and row-dilated
   std::vector<uint16_t> tmp_;                    // background_smooth scratch (whole image)
-  std::vector<uint8_t> mask_;  // one row of the threshold mask, 8 zero bytes of padding
+  std::vector<uint8_t> mask_;  // one row of the threshold mask, 32 zero bytes of padding
+  std::vector<int> words_;     // first pixels of its 8-pixel words that have set pixels
   // Tile grid: per-tile background offset, threshold and noise, interpolation weights.
   int gx_ = 0, gy_ = 0;
   std::vector<float> tile_bg_, tile_thr_, tile_sigma_;
@@ -114,6 +115,7 @@ class Detector {
   std::vector<float> row_w_;
   // Threshold per tile row, interpolated along x, rounded down, S units.
   std::vector<int32_t> thr_q_;
+  std::vector<int16_t> pre_;       // label() prefilter bound for one pair of tile rows, S / 2 units
   std::vector<int32_t> samples_;   // S - B at one tile's sample pixels
   std::vector<uint32_t> squares_;  // their squares
   std::vector<Run> runs_;
