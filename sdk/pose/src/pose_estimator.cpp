@@ -131,15 +131,36 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P) const {
     watch.stamp(est);
     return est;
   }
-  take(full[0], "best pose", est);
-  if (full.size() > 1) {
-    const RefineResult& ru = full[1];
-    est.has_runner_up = true;
-    est.runner_up_T_viewer_projector = ru.T_projector_viewer.inverse();
-    est.runner_up_cost = ru.cost;
-    est.runner_up_inliers = ru.inliers;
-    est.runner_up_matches = ru.match;
-    est.ambiguity = ru.cost > 0.0 ? std::min(1.0, full[0].cost / ru.cost) : 1.0;
+  take_best(full, "best pose", est);
+  watch.stamp(est);
+  return est;
+}
+
+void PoseEstimator::take_best(const std::vector<RefineResult>& full, const std::string& what,
+                              PoseEstimate& est) const {
+  take(full[0], what, est);
+  if (full.size() < 2) return;
+  const RefineResult& ru = full[1];
+  est.has_runner_up = true;
+  est.runner_up_T_viewer_projector = ru.T_projector_viewer.inverse();
+  est.runner_up_cost = ru.cost;
+  est.runner_up_inliers = ru.inliers;
+  est.runner_up_matches = ru.match;
+  est.ambiguity = ru.cost > 0.0 ? std::min(1.0, full[0].cost / ru.cost) : 1.0;
+}
+
+PoseEstimate PoseEstimator::relabellings_of(const Eigen::Matrix3Xd& P, const Rigid& T_vp) const {
+  const Stopwatch watch;
+  PoseEstimate est;
+  if (admit(P, est)) {
+    std::vector<RefineResult> full;
+    RefineResult b = refine_pose(index_, P, T_vp.inverse(), opt_.refine);
+    if (b.ok) full.push_back(std::move(b));
+    if (opt_.relabel_radius > 0 && !full.empty()) relabel_sweep(P, full);
+    if (full.empty())
+      est.reason = "the pose explains too few dots to relabel";
+    else
+      take_best(full, "best relabelling", est);
   }
   watch.stamp(est);
   return est;

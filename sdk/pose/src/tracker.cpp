@@ -141,9 +141,13 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
     PoseEstimate e = est_.refine_from(points, pred, opt_.track_tolerance);
     if (e.ok && e.inliers >= opt_.min_track_fraction * n &&
         passes_gate(e.T_viewer_projector, pred, dt)) {
-      if (timestamp - last_search_ >= opt_.research_period || e.cost > opt_.research_cost) {
+      const bool poor_fit = e.cost > opt_.research_cost;
+      if (poor_fit || timestamp - last_search_ >= opt_.research_period) {
         last_search_ = timestamp;
-        PoseEstimate f = est_.estimate(points);
+        // A track that fits well can only be wrong by a relabelling: checking those is
+        // enough. A poor fit may be anything, so it gets the full search.
+        PoseEstimate f =
+            poor_fit ? est_.estimate(points) : est_.relabellings_of(points, e.T_viewer_projector);
         if (f.ok && static_cast<double>(n) * (e.cost - f.cost) > opt_.research_margin) {
           const bool fresh = accept(f, timestamp);
           weigh_twin(points, f, timestamp, dt, fresh);

@@ -144,3 +144,44 @@ TEST(PoseEstimator, SymmetryShortcutMatchesFullEnumeration) {
   }
   EXPECT_GE(agree, tried * 9 / 10);
 }
+
+TEST(PoseEstimator, RelabellingsOfAShiftedPoseFindTheTruth) {
+  // A track locked one or two lattice steps off (or on the roll twin) fits the dots
+  // almost as well locally; relabellings_of must bring it back, and must leave a
+  // right pose where it is.
+  const PoseEstimator est(model());
+  const auto& index = est.index();
+  std::mt19937 rng(7);
+  int tried = 0, recovered = 0, kept = 0;
+  for (int k = 0; k < 60 && tried < 20; ++k) {
+    const Scene s = make_scene(model(), rng);
+    if (s.points.cols() < 40) continue;
+    const Rigid T_pv = s.T_viewer_projector.inverse();
+    const int dc = 1 + k % 2, dr = k % 3 - 1, tw = k % 4 == 0 && index.has_twin();
+    // The projector rotation taking each seen dot's ray onto its relabelled ray.
+    Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+    int moved = 0;
+    for (std::size_t i = 0; i < s.ids.size(); ++i) {
+      if (s.ids[i] < 0) continue;
+      const int t = tw ? index.twin_dot(s.ids[i]) : s.ids[i];
+      const int id = t < 0 ? -1 : index.shifted_dot(t, dc, dr);
+      if (id < 0) continue;
+      C += index.ray(id) * index.ray(s.ids[i]).transpose();
+      ++moved;
+    }
+    if (moved < 30) continue;
+    ++tried;
+    const Rigid wrong_pv = Rigid{pt::pose::kabsch_rotation(C), Eigen::Vector3d::Zero()} * T_pv;
+    ASSERT_GT(ang_err(wrong_pv, T_pv), 0.5 * M_PI / 180);  // a genuinely different pose
+    const auto from_wrong = est.relabellings_of(s.points, wrong_pv.inverse());
+    recovered += from_wrong.ok &&
+                 pos_err(from_wrong.T_viewer_projector, s.T_viewer_projector) < 0.05 &&
+                 ang_err(from_wrong.T_viewer_projector, s.T_viewer_projector) < M_PI / 180;
+    const auto from_truth = est.relabellings_of(s.points, s.T_viewer_projector);
+    kept += from_truth.ok && pos_err(from_truth.T_viewer_projector, s.T_viewer_projector) < 0.05 &&
+            ang_err(from_truth.T_viewer_projector, s.T_viewer_projector) < M_PI / 180;
+  }
+  ASSERT_GE(tried, 15);
+  EXPECT_GE(recovered, tried * 9 / 10) << recovered << " of " << tried;
+  EXPECT_GE(kept, tried * 9 / 10) << kept << " of " << tried;
+}

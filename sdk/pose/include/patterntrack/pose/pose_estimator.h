@@ -117,6 +117,12 @@ class PoseEstimator {
   // and validated like refine_from; ok = false when the pattern has no twin.
   PoseEstimate twin_of(const Eigen::Matrix3Xd& points, const PoseEstimate& e) const;
 
+  // A pose refined from T_viewer_projector and its relabellings (the roll twin and
+  // lattice shifts, swept as the search does): the best, with the runner-up. Checks
+  // a tracked pose against the pattern's symmetries at a fraction of a search's cost.
+  PoseEstimate relabellings_of(const Eigen::Matrix3Xd& points,
+                               const Rigid& T_viewer_projector) const;
+
   const PatternIndex& index() const { return index_; }
   const EstimatorOptions& options() const { return opt_; }
 
@@ -131,6 +137,9 @@ class PoseEstimator {
                                    const std::vector<std::array<int, 4>>& quads,
                                    const SearchEffort& effort, PoseEstimate& est) const;
   void add_distinct(std::vector<RefineResult>& full, RefineResult f) const;
+  // take() of full[0] and the runner-up full[1] (full sorted by cost, not empty).
+  void take_best(const std::vector<RefineResult>& full, const std::string& what,
+                 PoseEstimate& est) const;
   // Validates the points (throws on NaN or inf) and sets est.matches; false, with the
   // reason, when there are too few dots to search.
   bool admit(const Eigen::Matrix3Xd& points, PoseEstimate& est) const;

@@ -27,9 +27,11 @@
 // explains the dots better by twin_switch (whitened sigma^2, summed over dots
 // and frames) the track switches to it (source "twin"), and once it is worse by
 // twin_settled it is dropped and re-examined after twin_recheck seconds.
-// A periodic full search (research_period) corrects a track that locked onto a
-// minigrid-shifted assignment: the search's answer wins when its refined cost
-// is lower by research_margin.
+// A periodic check (research_period) corrects a track that locked onto a
+// minigrid-shifted assignment: the track's relabellings (lattice shifts, the
+// twin) are refined, and the best wins when its refined cost is lower by
+// research_margin. A frame the track fits poorly (research_cost) gets the full
+// search instead, judged the same way.
 #pragma once
 
 #include <Eigen/Core>
@@ -55,8 +57,9 @@ struct TrackerOptions {
   double twin_frame_clip = 15.0;  // sigma^2: most one frame adds to the evidence
   double twin_settled = 60.0;     // sigma^2: stop weighing when the twin is worse by this
   double twin_recheck = 1.0;      // seconds before weighing a settled twin again
-  // While tracking, a full search every research_period seconds; its answer replaces
-  // the track when it explains the frame better by research_margin (sigma^2 summed;
+  // While tracking, the track's relabellings are checked every research_period seconds;
+  // the best replaces the track when it explains the frame better by research_margin
+  // (sigma^2 summed;
   // with 100 dots the difference of two hypotheses' sums scatters by about 20 from
   // noise alone, so 40 asks for two of those).
   double research_period = 0.25;
