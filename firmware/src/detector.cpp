@@ -333,29 +333,13 @@ PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
 
 namespace {
 
+constexpr int kClipChunk = 1 << 15;  // samples per 32-bit partial sum of the clipped moments
+
 // Number of v[0..n) that are <= c.
 inline int count_le(const int32_t* __restrict v, int n, int32_t c) {
   int k = 0;
   for (int i = 0; i < n; ++i) k += v[i] <= c;
   return k;
-}
-
-// Element of rank n / 2 of v[0..n) (what nth_element gives), n >= 1, known to
-// lie in [lo, hi]: the least c with more than n / 2 samples <= c, by bisection
-// on c. Each step is one branch-free count over the tile (vectorised), so the
-// cost is log2(hi - lo) short passes whatever the samples' distribution.
-inline int32_t median_of_samples(const int32_t* v, int n, int32_t lo, int32_t hi) {
-  const int rank = n / 2;
-  int32_t below = lo - 1, at = hi;  // count_le(below) <= rank < count_le(at)
-  while (at - below > 1) {
-    const int32_t mid = below + (at - below) / 2;
-    if (count_le(v, n, mid) > rank) {
-      at = mid;
-    } else {
-      below = mid;
-    }
-  }
-  return at;
 }
 
 }  // namespace
@@ -369,29 +353,59 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
   tile_sigma_.assign(tile_bg_.size(), 0);
   // Samples per tile: every other row, every 4th column (staggered by 2).
   const std::size_t cap = static_cast<std::size_t>((t + 1) / 2) * ((t + 3) / 4) + 1;
-  samples_.resize(cap);
-  squares_.resize(cap);
+  samples_.resize(cap * gx_);
+  squares_.resize(cap * gx_);
+  fits_.resize(static_cast<std::size_t>(gx_));
+  // With t a multiple of 4 every tile samples the same grid (even rows y,
+  // columns x = (y & 2) + 4 j): a tile row's sampled rows are gathered whole
+  // (long strided loops, vectorised) into grid_, and each tile copies its part.
+  const bool on_grid = t % 4 == 0;
+  const int gw = (width_ + 3) / 4;  // grid columns
+  if (on_grid) grid_.resize(static_cast<std::size_t>(t / 2) * gw);
   // Noise floor in S units (u12 / 16).
   const float floor_sigma = static_cast<float>(params_.noise_floor_dn) / scale8_ * 16.0f;
+  // A tile row at a time, each step over all its tiles in turn: the tiles'
+  // chains of dependent steps (bisection, clipping) then overlap.
   for (int ty = 0; ty < gy_; ++ty) {
+    const int y0 = ty * t, y1 = std::min(height_, (ty + 1) * t);
+    for (int y = y0; on_grid && y < y1; y += 2) {
+      const uint16_t* __restrict sm = &smooth_[static_cast<std::size_t>(y) * width_];
+      const uint16_t* __restrict bk = &back_[static_cast<std::size_t>(y) * width_];
+      int32_t* __restrict g = &grid_[static_cast<std::size_t>((y - y0) / 2) * gw];
+      const int o = y & 2, cnt = (width_ - o + 3) / 4;
+      for (int j = 0; j < cnt; ++j) g[j] = static_cast<int32_t>(sm[o + 4 * j]) - bk[o + 4 * j];
+    }
     for (int tx = 0; tx < gx_; ++tx) {
-      int32_t* __restrict const smp = samples_.data();
-      uint32_t* __restrict const sq = squares_.data();
+      int32_t* __restrict const smp = &samples_[tx * cap];
+      uint32_t* __restrict const sq = &squares_[tx * cap];
       int n = 0;
-      const int y1 = std::min(height_, (ty + 1) * t), x1 = std::min(width_, (tx + 1) * t);
-      for (int y = ty * t; y < y1; y += 2) {
-        const uint16_t* sm = &smooth_[static_cast<std::size_t>(y) * width_];
-        const uint16_t* bk = &back_[static_cast<std::size_t>(y) * width_];
-        for (int x = tx * t + (y & 2); x < x1; x += 4) {
-          smp[n++] = static_cast<int32_t>(sm[x]) - bk[x];
+      const int x1 = std::min(width_, (tx + 1) * t);
+      for (int y = y0; y < y1; y += 2) {
+        const int x0 = tx * t + (y & 2);
+        const int cnt = std::max(0, (x1 - x0 + 3) / 4);
+        if (on_grid) {
+          const int32_t* __restrict g =
+              &grid_[static_cast<std::size_t>((y - y0) / 2) * gw + x0 / 4];
+          for (int i = 0; i < cnt; ++i) smp[n + i] = g[i];
+        } else {
+          const uint16_t* __restrict sm = &smooth_[static_cast<std::size_t>(y) * width_];
+          const uint16_t* __restrict bk = &back_[static_cast<std::size_t>(y) * width_];
+          for (int i = 0; i < cnt; ++i) {
+            smp[n + i] = static_cast<int32_t>(sm[x0 + 4 * i]) - bk[x0 + 4 * i];
+          }
         }
+        n += cnt;
       }
       if (n == 0) smp[n++] = 0;
       // Sums of v and v^2, exact: |v| < 2^16, so v^2 fits uint32 (taken modulo
       // 2^32, which is exact) and the sums int64 / uint64.
-      int32_t lo = smp[0], hi = smp[0];
+      // Also the bits in which samples differ from the first (8-bit input
+      // gives multiples of 16, its low 4 bits never do).
+      const int32_t v0 = smp[0];
+      int32_t lo = v0, hi = v0;
       int64_t s1 = 0;
       uint64_t s2 = 0;
+      uint32_t differ = 0;
       for (int k = 0; k < n; ++k) {
         const int32_t v = smp[k];
         const uint32_t uv = static_cast<uint32_t>(v);
@@ -400,34 +414,87 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
         hi = std::max(hi, v);
         s1 += v;
         s2 += sq[k];
+        differ |= uv ^ static_cast<uint32_t>(v0);
       }
-      // Offset: median; noise: standard deviation clipped at 3 sigma, twice.
-      double centre = static_cast<double>(s1) / n;
-      double sd = std::sqrt(std::max(0.0, static_cast<double>(s2) / n - centre * centre));
+      TileFit& f = fits_[tx];
+      f.n = n;
+      f.centre = static_cast<double>(s1) / n;
+      f.sd = std::sqrt(std::max(0.0, static_cast<double>(s2) / n - f.centre * f.centre));
       // The median lies within one standard deviation of the mean (one more
-      // unit each side covers the rounding of centre and sd).
-      const int32_t m_lo = std::max(lo, static_cast<int32_t>(std::floor(centre - sd)) - 1);
-      const int32_t m_hi = std::min(hi, static_cast<int32_t>(std::ceil(centre + sd)) + 1);
-      const float median = static_cast<float>(median_of_samples(smp, n, m_lo, m_hi));
-      centre = median;
-      for (int it = 0; it < 2; ++it) {
-        const int clip_lo = static_cast<int>(std::ceil(centre - 3.0 * sd));
-        const int clip_hi = static_cast<int>(std::floor(centre + 3.0 * sd));
+      // unit each side covers the rounding of centre and sd), on the lattice
+      // v0 + 2^step k of all samples: bisection runs on k.
+      const int32_t m_lo = std::max(lo, static_cast<int32_t>(std::floor(f.centre - f.sd)) - 1);
+      const int32_t m_hi = std::min(hi, static_cast<int32_t>(std::ceil(f.centre + f.sd)) + 1);
+      f.v0 = v0;
+      f.step = 0;
+      while (f.step < 16 && !((differ >> f.step) & 1u)) ++f.step;  // |v - v0| < 2^17
+      f.below = (m_lo - 1 - v0) >> f.step;  // rounded down: v0 + 2^step below <= m_lo - 1
+      f.at = -((v0 - m_hi) >> f.step);      // rounded up: v0 + 2^step at >= m_hi
+      f.clipped = false;
+    }
+    // Offset: the median (element of rank n / 2, what nth_element gives), the
+    // least c with more than n / 2 samples <= c, by bisection on c: each step
+    // one branch-free count over the tile (vectorised).
+    for (bool open = true; open;) {
+      open = false;
+      for (int tx = 0; tx < gx_; ++tx) {
+        TileFit& f = fits_[tx];
+        if (f.at - f.below <= 1) continue;
+        open = true;
+        const int32_t mid = f.below + (f.at - f.below) / 2;
+        if (count_le(&samples_[tx * cap], f.n, f.v0 + mid * (1 << f.step)) > f.n / 2) {
+          f.at = mid;
+        } else {
+          f.below = mid;
+        }
+      }
+    }
+    // Noise: standard deviation clipped at 3 sigma around the median, twice.
+    for (int tx = 0; tx < gx_; ++tx) {
+      TileFit& f = fits_[tx];
+      f.median = f.v0 + f.at * (1 << f.step);
+      f.centre = static_cast<float>(f.median);
+    }
+    for (int it = 0; it < 2; ++it) {
+      for (int tx = 0; tx < gx_; ++tx) {
+        TileFit& f = fits_[tx];
+        if (f.clipped) continue;
+        const int32_t* __restrict smp = &samples_[tx * cap];
+        const uint32_t* __restrict sq = &squares_[tx * cap];
+        const int clip_lo = static_cast<int>(std::ceil(f.centre - 3.0 * f.sd));
+        const int clip_hi = static_cast<int>(std::floor(f.centre + 3.0 * f.sd));
         int64_t c1 = 0;
         uint64_t c2 = 0;
         int cnt = 0;
-        for (int k = 0; k < n; ++k) {
-          const int32_t v = smp[k];
-          const bool in = (v >= clip_lo) & (v <= clip_hi);
-          c1 += in ? v : 0;
-          c2 += in ? sq[k] : 0u;
-          cnt += in;
+        // In chunks whose sums fit 32-bit lanes: |v| and the 16-bit halves of v^2 are < 2^16.
+        for (int k0 = 0; k0 < f.n; k0 += kClipChunk) {
+          int32_t a1 = 0, ac = 0;
+          uint32_t a2_lo = 0, a2_hi = 0;
+          for (int k = k0; k < std::min(f.n, k0 + kClipChunk); ++k) {
+            const int32_t v = smp[k];
+            const int32_t in = (v >= clip_lo) & (v <= clip_hi);
+            const uint32_t keep = 0u - static_cast<uint32_t>(in);
+            a1 += v & static_cast<int32_t>(keep);
+            a2_lo += sq[k] & keep & 0xffffu;
+            a2_hi += (sq[k] & keep) >> 16;
+            ac += in;
+          }
+          c1 += a1;
+          c2 += (static_cast<uint64_t>(a2_hi) << 16) + a2_lo;
+          cnt += ac;
         }
-        if (cnt < 2) break;
-        centre = static_cast<double>(c1) / cnt;
-        sd = std::sqrt(std::max(0.0, static_cast<double>(c2) / cnt - centre * centre));
+        if (cnt < 2) {
+          f.clipped = true;
+          continue;
+        }
+        f.centre = static_cast<double>(c1) / cnt;
+        f.sd = std::sqrt(std::max(0.0, static_cast<double>(c2) / cnt - f.centre * f.centre));
       }
-      const float sigma = std::max(static_cast<float>(sd), floor_sigma);
+    }
+    for (int tx = 0; tx < gx_; ++tx) {
+      const TileFit& f = fits_[tx];
+      const float median = static_cast<float>(f.median);
+      const float sigma = std::max(static_cast<float>(f.sd), floor_sigma);
       const std::size_t i = static_cast<std::size_t>(ty) * gx_ + tx;
       tile_bg_[i] = median;
       tile_sigma_[i] = sigma;
