@@ -288,7 +288,7 @@ def run(args) -> int:
         f"  tracked (fast path) frames {t['tracked_pct']:.1f} %, median CPU time per tracked frame "
         f"{1e3 * t['time_tracked_s']['median']:.3f} ms (p95 "
         f"{1e3 * t['time_tracked_s']['p95']:.3f}); all tracker frames median "
-        f"{1e3 * t['time_all_s']['median']:.3f} ms"
+        f"{1e3 * t['time_all_s']['median']:.3f} ms, mean {1e3 * t['time_all_s']['mean']:.3f} ms"
     )
     print("least squares with the true correspondences (reference):")
     line("", res["least_squares_true_matches"])

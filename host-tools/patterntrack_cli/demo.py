@@ -851,6 +851,7 @@ def bench_figures(result: dict, n: int) -> dict:
     per_peer = [len(pr.arrivals) / span for pr in pairs] if span > 0 else [0.0]
     host = np.array([x for pr in pairs for x in pr.host_s])
     host_med = float(np.median(host)) if len(host) else math.nan
+    host_mean = float(np.mean(host)) if len(host) else math.nan
     needed = SUPERFRAME_HZ * n * (n - 1)
     module_ms = result.get("module_cpu_ms", math.nan)
     host_cpu_ms = result.get("host_cpu_ms", math.nan)
@@ -861,7 +862,9 @@ def bench_figures(result: dict, n: int) -> dict:
         "slowest_peer_fps": min(per_peer),
         "needed_frames_per_s": needed,
         "host_ms_median": host_med * 1e3,
-        "host_capacity_per_s": 1.0 / host_med if host_med > 0 else math.nan,
+        "host_ms_mean": host_mean * 1e3,
+        # Capacity from the mean: the frames that search cost what the median hides.
+        "host_capacity_per_s": 1.0 / host_mean if host_mean > 0 else math.nan,
         # CPU time per dot frame (all stages), and the cores real time would take.
         "module_cpu_ms_per_frame": module_ms,
         "host_cpu_ms_per_frame": host_cpu_ms,
@@ -1033,8 +1036,9 @@ def run(args) -> int:
                 "frames/s in all)"
             )
             print(
-                f"  host alone (decode + track, one core): median {bench['host_ms_median']:.2f} ms "
-                f"per frame = {bench['host_capacity_per_s']:.0f} frames/s capacity"
+                f"  host alone (decode + track, one core): median {bench['host_ms_median']:.2f} ms, "
+                f"mean {bench['host_ms_mean']:.2f} ms per frame = "
+                f"{bench['host_capacity_per_s']:.0f} frames/s capacity"
             )
             print(
                 f"  CPU per dot frame: modules {bench['module_cpu_ms_per_frame']:.2f} ms "
