@@ -1036,9 +1036,9 @@ def run(args) -> int:
                 "frames/s in all)"
             )
             print(
-                f"  host alone (decode + track, one core): median {bench['host_ms_median']:.2f} ms, "
-                f"mean {bench['host_ms_mean']:.2f} ms per frame = "
-                f"{bench['host_capacity_per_s']:.0f} frames/s capacity"
+                f"  host alone (decode + track, one core): median "
+                f"{bench['host_ms_median']:.2f} ms, mean {bench['host_ms_mean']:.2f} ms "
+                f"per frame = {bench['host_capacity_per_s']:.0f} frames/s capacity"
             )
             print(
                 f"  CPU per dot frame: modules {bench['module_cpu_ms_per_frame']:.2f} ms "
