@@ -236,60 +236,60 @@ PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
   ext_b_.resize(ext_a_.size());
   ext_c_.resize(ext_a_.size());
   opened_.resize(static_cast<std::size_t>(k) * w);
+  const auto lower = [](uint16_t p, uint16_t q) PT_INLINE { return std::min(p, q); };
+  const auto upper = [](uint16_t p, uint16_t q) PT_INLINE { return std::max(p, q); };
   // Running extremum of the padded row in `a` (its middle w samples set) into
-  // dst[0..w); b is scratch of the same size, dst is neither.
-  auto row_ext = [&](uint16_t* a, uint16_t* b, uint16_t* __restrict dst, bool take_min) PT_INLINE {
+  // dst[0..w); b is scratch of the same size, dst is neither. The last level
+  // is not stored: each of its two samples is two of the level before.
+  auto row_ext = [&](uint16_t* a, uint16_t* b, uint16_t* __restrict dst, auto ext) PT_INLINE {
     std::fill(a, a + r, a[r]);
     std::fill(a + r + w, a + len, a[r + w - 1]);
+    const int half = p_max / 2;
     int span = len;  // valid samples of the current level
-    for (int p = 1; p < p_max; p *= 2) {
+    for (int p = 1; p < half; p *= 2) {
       span -= p;
       uint16_t* __restrict o = b;
       const uint16_t* __restrict q = a;
-      if (take_min) {
-        for (int i = 0; i < span; ++i) o[i] = std::min(q[i], q[i + p]);
-      } else {
-        for (int i = 0; i < span; ++i) o[i] = std::max(q[i], q[i + p]);
-      }
+      for (int i = 0; i < span; ++i) o[i] = ext(q[i], q[i + p]);
       std::swap(a, b);
     }
     const uint16_t* __restrict q = a;
-    const int off = k - p_max;
-    if (take_min) {
-      for (int x = 0; x < w; ++x) dst[x] = std::min(q[x], q[x + off]);
-    } else {
-      for (int x = 0; x < w; ++x) dst[x] = std::max(q[x], q[x + off]);
+    const uint16_t* __restrict q2 = a + (k - p_max);
+    for (int x = 0; x < w; ++x) {
+      dst[x] = ext(ext(q[x], q[x + half]), ext(q2[x], q2[x + half]));
     }
   };
-  // dst = extremum of the rows of `img` (a ring of `ring` rows, or 0: whole
-  // image) within r of row y (clamped), two pairs of rows a pass.
-  auto col_ext = [&](const uint16_t* img, int ring, int y, uint16_t* __restrict dst, auto ext)
-                     PT_INLINE {
-                       auto row = [&](int j) PT_INLINE {
-                         const int c = std::clamp(j, 0, h - 1);
-                         return &img[static_cast<std::size_t>(ring ? c % ring : c) * w];
-                       };
-                       for (int i = 1; i <= r; i += 2) {
-                         const uint16_t* __restrict a = row(y - i);
-                         const uint16_t* __restrict b = row(y + i);
-                         const uint16_t* __restrict c = row(y - std::min(i + 1, r));
-                         const uint16_t* __restrict d = row(y + std::min(i + 1, r));
-                         if (i == 1) {
-                           const uint16_t* __restrict e = row(y);
-                           for (int x = 0; x < w; ++x)
-                             dst[x] = ext(ext(e[x], ext(a[x], b[x])), ext(c[x], d[x]));
-                         } else {
-                           for (int x = 0; x < w; ++x)
-                             dst[x] = ext(ext(dst[x], ext(a[x], b[x])), ext(c[x], d[x]));
-                         }
-                       }
-                     };
-  const auto lower = [](uint16_t p, uint16_t q) PT_INLINE { return std::min(p, q); };
-  const auto upper = [](uint16_t p, uint16_t q) PT_INLINE { return std::max(p, q); };
+  // Row j of `img` (a ring of `ring` rows, or 0: the whole image), clamped to the frame.
+  auto row_of = [&](const uint16_t* img, int ring, int j) PT_INLINE {
+    const int c = std::clamp(j, 0, h - 1);
+    return &img[static_cast<std::size_t>(ring ? c % ring : c) * w];
+  };
+  // dst = extremum of the rows of `img` within r of row y, three pairs of rows a pass.
+  auto col_ext = [&](const uint16_t* img, int ring, int y, uint16_t* __restrict dst,
+                     auto ext) PT_INLINE {
+    for (int i = 1; i <= r; i += 3) {
+      const uint16_t* __restrict a0 = row_of(img, ring, y - i);
+      const uint16_t* __restrict a1 = row_of(img, ring, y + i);
+      const uint16_t* __restrict b0 = row_of(img, ring, y - std::min(i + 1, r));
+      const uint16_t* __restrict b1 = row_of(img, ring, y + std::min(i + 1, r));
+      const uint16_t* __restrict c0 = row_of(img, ring, y - std::min(i + 2, r));
+      const uint16_t* __restrict c1 = row_of(img, ring, y + std::min(i + 2, r));
+      const uint16_t* __restrict e = row_of(img, ring, y);
+      if (i == 1) {
+        for (int x = 0; x < w; ++x) {
+          dst[x] = ext(ext(e[x], ext(a0[x], a1[x])), ext(ext(b0[x], b1[x]), ext(c0[x], c1[x])));
+        }
+      } else {
+        for (int x = 0; x < w; ++x) {
+          dst[x] = ext(ext(dst[x], ext(a0[x], a1[x])), ext(ext(b0[x], b1[x]), ext(c0[x], c1[x])));
+        }
+      }
+    }
+  };
   auto open_row = [&](int y) PT_INLINE {
     col_ext(smooth_.data(), 0, y, ext_a_.data() + r, lower);
-    row_ext(ext_a_.data(), ext_b_.data(), ext_c_.data() + r, true);
-    row_ext(ext_c_.data(), ext_b_.data(), &opened_[static_cast<std::size_t>(y % k) * w], false);
+    row_ext(ext_a_.data(), ext_b_.data(), ext_c_.data() + r, lower);
+    row_ext(ext_c_.data(), ext_b_.data(), &opened_[static_cast<std::size_t>(y % k) * w], upper);
   };
   for (int y = 0; y < h + 2 * r; ++y) {
     if (y < h) smooth_row(y);
