@@ -115,8 +115,8 @@ void Detector::set_dark_frame(const ImageView& dark) {
   }
 }
 
-int Detector::u12_at(const ImageView& im, int x, int y) const {
-  const int v = to_u12(im.at(x, y), im.bit_depth);
+inline int Detector::u12_at(uint32_t raw, int bit_depth, int x, int y) const {
+  const int v = to_u12(raw, bit_depth);
   if (!dark_on_) return v;
   return std::clamp(v - dark_[static_cast<std::size_t>(y) * width_ + x] + kDarkPedestal, 0, 4095);
 }
@@ -520,7 +520,7 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
   }
 }
 
-float Detector::along_x(const std::vector<float>& tiles, int ty, int x) const {
+inline float Detector::along_x(const std::vector<float>& tiles, int ty, int x) const {
   const std::size_t base = static_cast<std::size_t>(ty) * gx_;
   const float a = tiles[base + col_i0_[x]], b = tiles[base + col_i1_[x]];
   return a + col_w_[x] * (b - a);
@@ -655,13 +655,14 @@ void Detector::detect(const ImageView& image, std::vector<Detection>* out, bool*
       // Background under the dot, u12: (opening + residual offset) / 16.
       const float ba = along_x(tile_bg_, ta, x), bb = along_x(tile_bg_, tb, x);
       const float bg = (static_cast<float>(bk[x]) + ba + wy * (bb - ba)) * (1.0f / 16);
-      const float v = static_cast<float>(u12_at(image, x, y)) - bg;
+      const uint32_t raw = image.at(x, y);
+      const float v = static_cast<float>(u12_at(raw, image.bit_depth, x, y)) - bg;
       if (v > b.peak) {
         const float sa = along_x(tile_sigma_, ta, x), sb = along_x(tile_sigma_, tb, x);
         b.peak = v;
         b.peak_sigma = (sa + wy * (sb - sa)) * (1.0f / 16);
       }
-      if (image.at(x, y) >= full_scale) b.saturated = true;
+      if (raw >= full_scale) b.saturated = true;
       ++b.area;
       if (v <= 0) continue;
       const double dv = v, dx = x, dy = y;

@@ -80,8 +80,9 @@ class Detector {
   };
   // Fills S (smooth_) and B (back_) from the input, minus the dark frame when dark_on_.
   void filter(const ImageView& image);
-  // Working value of input pixel (x, y): u12 minus dark (+ pedestal) when dark_on_.
-  int u12_at(const ImageView& image, int x, int y) const;
+  // Working value of input pixel (x, y) whose raw value is `raw`: u12, minus
+  // dark (+ pedestal) when dark_on_.
+  int u12_at(uint32_t raw, int bit_depth, int x, int y) const;
   void tile_statistics();
   // Value of tile row ty at column x, interpolated between tile centres.
   float along_x(const std::vector<float>& tiles, int ty, int x) const;
