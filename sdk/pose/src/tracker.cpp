@@ -89,7 +89,8 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
     e.source = "twin";
     evidence_ = -evidence_;
   } else if (evidence_ > opt_.twin_settled) {
-    evidence_ = 0.0;
+    // Settled for the track. The evidence is kept (and fades meanwhile): weighing
+    // again from zero would let one noisy frame that favours the twin flip the track.
     twin_quiet_until_ = timestamp + opt_.twin_recheck;
   }
 }

@@ -172,3 +172,39 @@ TEST(Tracker, SettlesTheRollTwinOverTime) {
   EXPECT_GT(single_twins, 0);                  // the scene is hard for one frame ...
   EXPECT_LT(tracker_twins * 4, single_twins);  // ... and the tracker settles it
 }
+
+TEST(Tracker, ASettledTrackSurvivesTheTwinRechecks) {
+  // The narrow view of SettlesTheRollTwinOverTime for five seconds: once the track
+  // has settled against its roll twin, the twin is weighed again every twin_recheck
+  // seconds. Noise must not flip a settled track then: one frame's say (up to
+  // twin_frame_clip) is more than twin_switch, so weighing must go on from the
+  // evidence so far, not from zero.
+  SceneOptions narrow;
+  narrow.half_fov_x = 0.16;
+  narrow.half_fov_y = 0.12;
+  narrow.outliers = 1;
+  const Eigen::Vector3d n = Eigen::Vector3d(0.0, 0.0, -1.0);
+  const double d = n.dot(Eigen::Vector3d(0, 0, 2.2));
+  auto pose = [](double t) {
+    const Eigen::Vector3d c(-0.25 + 0.1 * std::sin(t), 0.05, 0.3);
+    return Rigid{look_rotation(Eigen::Vector3d(0.05, 0, 2.2) - c, 2.0 + 0.2 * t), c};
+  };
+  int wrong = 0, counted = 0;
+  // Settled early and weighed again often, so a recheck comes every few frames.
+  pt::pose::TrackerOptions often;
+  often.twin_settled = 20.0;
+  often.twin_recheck = 0.1;
+  for (int seed = 0; seed < 6; ++seed) {
+    Tracker trk(model(), often);
+    std::mt19937 rng(300 + seed);
+    for (int k = 0; k < 150; ++k) {
+      const double t = k / 30.0;
+      const Scene s = observe(model(), rng, pose(t), n, d, narrow);
+      const auto e = trk.update(s.points, t);
+      if (k < 45) continue;  // settled by then
+      ++counted;
+      wrong += e.ok && ang_err(e.T_viewer_projector, s.T_viewer_projector) > 0.05;
+    }
+  }
+  EXPECT_LE(wrong * 90, counted) << wrong << " of " << counted << " settled frames wrong";
+}

@@ -26,7 +26,8 @@
 // measurement and sums the refined costs of both over time; when the twin
 // explains the dots better by twin_switch (whitened sigma^2, summed over dots
 // and frames) the track switches to it (source "twin"), and once it is worse by
-// twin_settled it is dropped and re-examined after twin_recheck seconds.
+// twin_settled it is not weighed for twin_recheck seconds; weighing then goes on
+// from the faded evidence, not from zero.
 // A periodic check (research_period) corrects a track that locked onto a
 // minigrid-shifted assignment: the track's relabellings (lattice shifts, the
 // twin) are refined, and the best wins when its refined cost is lower by
