@@ -25,6 +25,12 @@ class DepthRays {
   // where the camera model cannot undistort it (outside its domain).
   const Eigen::Vector2f& at(int x, int y) const { return xy_[index(x, y)]; }
   bool valid(int x, int y) const { return ok_[index(x, y)] != 0; }
+  // Cache hint for the entries of row y, columns x0..x1 (about to be read).
+  void prefetch(int x0, int x1, int y) const {
+    __builtin_prefetch(&xy_[index(x0, y)]);
+    __builtin_prefetch(&xy_[index(x1, y)]);
+    __builtin_prefetch(&ok_[index(x0, y)]);
+  }
 
  private:
   std::size_t index(int x, int y) const { return static_cast<std::size_t>(y) * width_ + x; }

@@ -60,10 +60,8 @@ bool Lifter::fit_plane(const std::vector<Eigen::Vector3d>& pts, Plane* plane, do
 
 uint8_t Lifter::lift_depth(const Eigen::Vector2d& pixel, const Eigen::Vector3d& ray,
                            const DepthMap& depth, Eigen::Vector3d* p) {
-  // IR pixel -> depth pixel (pixel centres at integers in both grids).
-  const double sx = static_cast<double>(depth.width) / camera_.width();
-  const double sy = static_cast<double>(depth.height) / camera_.height();
-  const double du = (pixel.x() + 0.5) * sx - 0.5, dv = (pixel.y() + 0.5) * sy - 0.5;
+  const Eigen::Vector2d dp = depth_pixel(pixel, depth);
+  const double du = dp.x(), dv = dp.y();
   const int x0 = static_cast<int>(std::floor(du)), y0 = static_cast<int>(std::floor(dv));
   if (x0 < 0 || y0 < 0 || x0 + 1 >= depth.width || y0 + 1 >= depth.height) return 0;
   const double fx = du - x0, fy = dv - y0;
@@ -106,6 +104,30 @@ uint8_t Lifter::lift_depth(const Eigen::Vector2d& pixel, const Eigen::Vector3d& 
   return bits;
 }
 
+Eigen::Vector2d Lifter::depth_pixel(const Eigen::Vector2d& pixel, const DepthMap& depth) const {
+  // Pixel centres at integers in both grids.
+  const double sx = static_cast<double>(depth.width) / camera_.width();
+  const double sy = static_cast<double>(depth.height) / camera_.height();
+  return {(pixel.x() + 0.5) * sx - 0.5, (pixel.y() + 0.5) * sy - 0.5};
+}
+
+void Lifter::prefetch_windows(const std::vector<Detection>& detections,
+                              const DepthMap& depth) const {
+  const int r = params_.depth_window;
+  for (const Detection& det : detections) {
+    const Eigen::Vector2d dp = depth_pixel({det.u_px, det.v_px}, depth);
+    const int cx = static_cast<int>(std::lround(dp.x())),
+              cy = static_cast<int>(std::lround(dp.y()));
+    if (cx < 0 || cy < 0 || cx >= depth.width || cy >= depth.height) continue;
+    const int x0 = std::max(cx - r, 0), x1 = std::min(cx + r, depth.width - 1);
+    for (int y = std::max(cy - r, 0); y <= std::min(cy + r, depth.height - 1); ++y) {
+      __builtin_prefetch(&depth.z_m[static_cast<std::size_t>(y) * depth.width + x0]);
+      __builtin_prefetch(&depth.z_m[static_cast<std::size_t>(y) * depth.width + x1]);
+      rays_.prefetch(x0, x1, y);
+    }
+  }
+}
+
 void Lifter::lift(const std::vector<Detection>& detections, const Surface& surface,
                   std::vector<Dot>* dots, uint16_t* frame_flags) {
   dots->clear();
@@ -115,7 +137,10 @@ void Lifter::lift(const std::vector<Detection>& detections, const Surface& surfa
       surface.depth->z_m.size() ==
           static_cast<std::size_t>(surface.depth->width) * surface.depth->height;
   if (!have_depth && !surface.plane) *frame_flags |= kFrameNoSurface;
-  if (have_depth) rays_.prepare(camera_, surface.depth->width, surface.depth->height);
+  if (have_depth) {
+    rays_.prepare(camera_, surface.depth->width, surface.depth->height);
+    prefetch_windows(detections, *surface.depth);
+  }
   int saturated = 0;
   for (const Detection& det : detections) {
     Dot dot;

@@ -53,6 +53,12 @@ class Lifter {
   // 0: not lifted, else DotQuality bits to add.
   uint8_t lift_depth(const Eigen::Vector2d& pixel, const Eigen::Vector3d& ray,
                      const DepthMap& depth, Eigen::Vector3d* p);
+  // IR pixel -> depth-map pixel coordinates (surface.h).
+  Eigen::Vector2d depth_pixel(const Eigen::Vector2d& pixel, const DepthMap& depth) const;
+  // Asks the memory system for every dot's depth window (and its rays) at once: a
+  // frame's depth map is new memory, and fetched one window at a time its cache
+  // misses would not overlap.
+  void prefetch_windows(const std::vector<Detection>& detections, const DepthMap& depth) const;
   bool fit_plane(const std::vector<Eigen::Vector3d>& pts, Plane* plane, double* rms) const;
 
   CameraModel camera_;
