@@ -23,8 +23,9 @@ Phases:
 3. Summary on the terminal and a plot (out/demo/demo.png): estimated against true
    trajectories and the error over time.
 
-`--bench` runs the modules unpaced over the same frames and reports the pipeline's
-sustained rate per peer and the latency distribution.
+`--bench` runs the modules unpaced, looping over the same frames for BENCH_STEADY_S
+seconds once all of them stream, and reports the pipeline's sustained rate per peer,
+the CPU per frame and the latency distribution.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ MAX_DEVICES = 8
 MAX_SCHEDULE_SUPERFRAMES = 40
 DEVICE_ID_BASE = 0x5054_0000_0000_0100  # module ids of the demo's devices
 BENCH_MODULE_NICE = 10  # --bench: modules run below the host's priority
+BENCH_STEADY_S = 3.0  # --bench: seconds measured once every module streams
 
 
 def device_name(i: int) -> str:
@@ -468,9 +470,15 @@ class Demo:
                 )
 
     def start_modules(
-        self, streams: dict[int, Path], fps: dict[int, float], live: bool, niceness: int = 0
+        self,
+        streams: dict[int, Path],
+        fps: dict[int, float],
+        live: bool,
+        niceness: int = 0,
+        once: bool = True,
     ):
-        """niceness > 0 runs the modules at that lower priority (`nice`)."""
+        """niceness > 0 runs the modules at that lower priority (`nice`); once=False
+        loops a sim source over its frames until the module is stopped."""
         from . import modules
 
         procs = {}
@@ -486,8 +494,7 @@ class Demo:
                 f"udp://127.0.0.1:{self.host.port}",
                 "--config",
                 str(cfg),
-                "--once",
-            ]
+            ] + (["--once"] if once else [])
             self.logs[i] = self.work / f"{device_name(i)}-{folder.name}.log"
             procs[i] = modules.spawn(argv, self.logs[i])
         return procs
@@ -667,9 +674,14 @@ class Demo:
         # Unpaced (bench), 8 busy module processes would take the host's fair share
         # of the CPU and frames would queue in its socket for seconds; on hardware
         # every module has its own CPU. The modules yield to the host instead.
+        # Under --bench the modules loop over their frames (no --once): each decodes its
+        # folder first, so they start streaming at different times, and the rate is
+        # measured once all of them stream.
         procs = self.start_modules(
-            streams, fps, live=True, niceness=BENCH_MODULE_NICE if bench else 0
+            streams, fps, live=True, niceness=BENCH_MODULE_NICE if bench else 0, once=not bench
         )
+        scene_s = n_sf / SUPERFRAME_HZ  # one pass over the rendered frames
+        streaming: dict[int, float] = {}  # module -> host monotonic s of its first frame
         start = time.monotonic()
         received = 0
         last_sync = 0.0
@@ -687,22 +699,30 @@ class Demo:
                     self.host.request_time_sync()
                     last_sync = now
                 self.greet(schedule)
+                if bench and len(streaming) == self.n:
+                    if now - max(streaming.values()) >= BENCH_STEADY_S:
+                        break
                 for mid, fr, t_rx in self.host.poll(0.02):
                     m = mid - DEVICE_ID_BASE
-                    seq = fr.sequence
-                    if seq >= len(caps[m]):
+                    if not 0 <= m < self.n:
                         continue
+                    # Looping (bench): pass `lap` over the frames, scene time runs on.
+                    lap, seq = divmod(fr.sequence, len(caps[m]))
+                    if lap and not bench:
+                        continue
+                    streaming.setdefault(m, t_rx * 1e-9)
                     c = caps[m][seq]
+                    t_scene = c.time_s + lap * scene_s
                     peer = c.emitters[0]
                     pr = pairs[(m, peer)]
                     pts = lifted_points(fr)
-                    est = pr.tracker.update(pts, c.time_s) if len(pts) else None
+                    est = pr.tracker.update(pts, t_scene) if len(pts) else None
                     t_pose = time.monotonic_ns()
                     pr.host_s.append((t_pose - t_rx) * 1e-9)
                     received += 1
                     cpu.on_frame(m, received)
                     tr = truth[m][seq]
-                    pr.times.append(c.time_s - t_off)
+                    pr.times.append(t_scene - t_off)
                     pr.arrivals.append(t_rx * 1e-9)
                     if self.host.synced(mid):
                         exp_host = self.host.to_host_ns(mid, fr.exposure_start_ns)
@@ -720,7 +740,15 @@ class Demo:
                     pr.last = est if ok else pr.last
                 if now - last_draw > 0.25 or not alive:
                     last_draw = now
-                    view.draw(self.live_lines(pairs, received, total, start), force=not alive)
+                    if bench:  # the measured window, once every module streams
+                        progress = (
+                            (now - max(streaming.values())) / BENCH_STEADY_S
+                            if len(streaming) == self.n
+                            else 0.0
+                        )
+                    else:
+                        progress = received / max(total, 1)
+                    view.draw(self.live_lines(pairs, received, progress, start), force=not alive)
                 if not alive and not drained:
                     drained = True  # one more pass to take the last datagrams
                 elif not alive:
@@ -739,11 +767,10 @@ class Demo:
             "host_cpu_ms": host_ms,
         }
 
-    def live_lines(self, pairs, received, total, start) -> list[str]:
+    def live_lines(self, pairs, received: int, progress: float, start: float) -> list[str]:
         el = time.monotonic() - start
         lines = [
-            f"tracking {_bar(received / max(total, 1))}  {received}/{total} dot frames"
-            f"  {el:5.1f} s",
+            f"tracking {_bar(progress)}  {received} dot frames  {el:5.1f} s",
             "  module  sees     position in module frame (m)     err cm  err deg   FPS"
             "   latency ms",
         ]
@@ -849,6 +876,17 @@ def bench_figures(result: dict, n: int) -> dict:
     arrivals = [t for pr in pairs for t in pr.arrivals]
     span = max(arrivals) - min(arrivals) if len(arrivals) > 1 else math.nan
     per_peer = [len(pr.arrivals) / span for pr in pairs] if span > 0 else [0.0]
+    # Steady state: from the last module's first frame to the first module's last, so
+    # all modules stream (none still decoding its capture folder, none finished yet).
+    by_module: dict[int, list] = {}
+    for pr in pairs:
+        by_module.setdefault(pr.viewer, []).extend(pr.arrivals)
+    firsts = [min(a) for a in by_module.values() if a]
+    lasts = [max(a) for a in by_module.values() if a]
+    w0, w1 = (max(firsts), min(lasts)) if firsts else (math.nan, math.nan)
+    window = w1 - w0 if w1 > w0 else math.nan
+    in_window = sum(w0 <= t <= w1 for t in arrivals)
+    peer_in_window = [sum(w0 <= t <= w1 for t in pr.arrivals) / window for pr in pairs]
     host = np.array([x for pr in pairs for x in pr.host_s])
     host_med = float(np.median(host)) if len(host) else math.nan
     host_mean = float(np.mean(host)) if len(host) else math.nan
@@ -860,6 +898,9 @@ def bench_figures(result: dict, n: int) -> dict:
         "span_s": span,
         "frames_per_s": len(arrivals) / span if span > 0 else math.nan,
         "slowest_peer_fps": min(per_peer),
+        "steady_s": window,
+        "steady_frames_per_s": in_window / window if window > 0 else math.nan,
+        "steady_slowest_peer_fps": min(peer_in_window) if window > 0 else math.nan,
         "needed_frames_per_s": needed,
         "host_ms_median": host_med * 1e3,
         "host_ms_mean": host_mean * 1e3,
@@ -1034,6 +1075,11 @@ def run(args) -> int:
                 f"host on this machine; slowest peer {bench['slowest_peer_fps']:.1f} FPS "
                 f"(real time needs {SUPERFRAME_HZ:g} per peer, {bench['needed_frames_per_s']:.0f} "
                 "frames/s in all)"
+            )
+            print(
+                f"  steady state (all {args.devices} modules streaming, "
+                f"{bench['steady_s']:.2f} s): {bench['steady_frames_per_s']:.0f} frames/s, "
+                f"slowest peer {bench['steady_slowest_peer_fps']:.1f} FPS"
             )
             print(
                 f"  host alone (decode + track, one core): median "

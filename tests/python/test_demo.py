@@ -144,8 +144,12 @@ def test_bench_reports_throughput_against_real_time(tmp_path):
     assert "frames/s in all" in r.stdout and "slowest peer" in r.stdout
     bench = json.loads((out / "summary.json").read_text())["bench"]
     assert bench["needed_frames_per_s"] == 60  # 30 FPS x 2 modules x 1 peer each
-    assert bench["frames"] == 30  # 15 superframes, each module sees its peer once in each
+    # The modules loop over their 15 superframes (each module sees its peer once in
+    # each) until both have streamed for the measured window.
+    assert bench["frames"] > 30
     assert bench["frames_per_s"] > 0 and bench["slowest_peer_fps"] > 0
+    assert 0.9 * demo.BENCH_STEADY_S <= bench["steady_s"] <= bench["span_s"]
+    assert bench["steady_frames_per_s"] > 0 and bench["steady_slowest_peer_fps"] > 0
     # CPU per frame from /proc, counted from each module's first frame.
     assert 0 < bench["module_cpu_ms_per_frame"] < 1000 and bench["host_cpu_ms_per_frame"] > 0
     assert "CPU per dot frame: modules" in r.stdout
