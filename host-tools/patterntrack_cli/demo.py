@@ -54,6 +54,7 @@ MAX_SCHEDULE_SUPERFRAMES = 40
 DEVICE_ID_BASE = 0x5054_0000_0000_0100  # module ids of the demo's devices
 BENCH_MODULE_NICE = 10  # --bench: modules run below the host's priority
 BENCH_STEADY_S = 3.0  # --bench: seconds measured once every module streams
+DECODE_ALLOWANCE_S = 0.03  # CPU s per frame allowed for a module's decode-ahead
 
 
 def device_name(i: int) -> str:
@@ -686,7 +687,10 @@ class Demo:
         received = 0
         last_sync = 0.0
         last_draw = 0.0
-        timeout = 30 + 3 * self.args.seconds
+        # Each module decodes its capture folder before its first frame (about 10 ms of
+        # CPU per frame here, all modules sharing the cores): allow for that too.
+        decode_s = DECODE_ALLOWANCE_S * total / max(1, os.cpu_count() or 1)
+        timeout = 30 + 3 * self.args.seconds + decode_s
         drained = False
         cpu = CpuMeter(procs)
         try:
