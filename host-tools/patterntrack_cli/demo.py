@@ -210,6 +210,7 @@ class PairTrack:
     link_s: list = field(default_factory=list)  # exposure timestamp to datagram received
     arrivals: list = field(default_factory=list)  # host monotonic s of each frame
     last: object = None
+    lap: int = 0  # --bench: the pass over the frames being tracked
 
 
 class Host:
@@ -719,6 +720,9 @@ class Demo:
                     t_scene = c.time_s + lap * scene_s
                     peer = c.emitters[0]
                     pr = pairs[(m, peer)]
+                    if lap != pr.lap:  # the scene starts over: a new session, not a jump
+                        pr.tracker.reset()
+                        pr.lap = lap
                     pts = lifted_points(fr)
                     est = pr.tracker.update(pts, t_scene) if len(pts) else None
                     t_pose = time.monotonic_ns()
