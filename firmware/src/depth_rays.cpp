@@ -1,5 +1,7 @@
 #include "depth_rays.h"
 
+#include <limits>
+
 namespace pt::fw {
 
 void DepthRays::prepare(const CameraModel& camera, int depth_width, int depth_height) {
@@ -7,8 +9,7 @@ void DepthRays::prepare(const CameraModel& camera, int depth_width, int depth_he
   width_ = depth_width;
   height_ = depth_height;
   const std::size_t n = static_cast<std::size_t>(width_) * height_;
-  xy_.assign(n, Eigen::Vector2f::Zero());
-  ok_.assign(n, 0);
+  xy_.assign(n, Eigen::Vector2f::Constant(std::numeric_limits<float>::quiet_NaN()));
   const double sx = static_cast<double>(width_) / camera.width();
   const double sy = static_cast<double>(height_) / camera.height();
   for (int y = 0; y < height_; ++y) {
@@ -16,7 +17,6 @@ void DepthRays::prepare(const CameraModel& camera, int depth_width, int depth_he
       Eigen::Vector2d xy;
       if (!camera.undistort({(x + 0.5) / sx - 0.5, (y + 0.5) / sy - 0.5}, &xy)) continue;
       xy_[index(x, y)] = xy.cast<float>();
-      ok_[index(x, y)] = 1;
     }
   }
 }

@@ -10,6 +10,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <cmath>
 #include <vector>
 
 #include "patterntrack/camera_model.h"
@@ -22,22 +23,20 @@ class DepthRays {
   void prepare(const CameraModel& camera, int depth_width, int depth_height);
 
   // Normalised undistorted (X/Z, Y/Z) of depth pixel (x, y); valid(x, y) false
-  // where the camera model cannot undistort it (outside its domain).
+  // (and at() NaN) where the camera model cannot undistort it (outside its domain).
   const Eigen::Vector2f& at(int x, int y) const { return xy_[index(x, y)]; }
-  bool valid(int x, int y) const { return ok_[index(x, y)] != 0; }
+  bool valid(int x, int y) const { return std::isfinite(xy_[index(x, y)].x()); }
   // Cache hint for the entries of row y, columns x0..x1 (about to be read).
   void prefetch(int x0, int x1, int y) const {
     __builtin_prefetch(&xy_[index(x0, y)]);
     __builtin_prefetch(&xy_[index(x1, y)]);
-    __builtin_prefetch(&ok_[index(x0, y)]);
   }
 
  private:
   std::size_t index(int x, int y) const { return static_cast<std::size_t>(y) * width_ + x; }
 
   int width_ = 0, height_ = 0;
-  std::vector<Eigen::Vector2f> xy_;
-  std::vector<uint8_t> ok_;
+  std::vector<Eigen::Vector2f> xy_;  // NaN where not undistortable
 };
 
 }  // namespace pt::fw

@@ -72,10 +72,9 @@ uint8_t Lifter::lift_depth(const Eigen::Vector2d& pixel, const Eigen::Vector3d& 
       (1 - fx) * (1 - fy) * z00 + fx * (1 - fy) * z10 + (1 - fx) * fy * z01 + fx * fy * z11;
   window_.clear();
   window_z_.clear();
-  const int r = params_.depth_window;
-  const int cx = static_cast<int>(std::lround(du)), cy = static_cast<int>(std::lround(dv));
-  for (int y = std::max(cy - r, 0); y <= std::min(cy + r, depth.height - 1); ++y) {
-    for (int x = std::max(cx - r, 0); x <= std::min(cx + r, depth.width - 1); ++x) {
+  const Window w = window_around(dp, depth);
+  for (int y = w.y0; y <= w.y1; ++y) {
+    for (int x = w.x0; x <= w.x1; ++x) {
       const double zm = depth.at(x, y);
       if (!(zm > 0) || !std::isfinite(zm) || !rays_.valid(x, y)) continue;
       const Eigen::Vector2f& xy = rays_.at(x, y);
@@ -92,7 +91,7 @@ uint8_t Lifter::lift_depth(const Eigen::Vector2d& pixel, const Eigen::Vector3d& 
     // A depth edge runs through the window: keep the side of the depth
     // pixel nearest the dot.
     const double z_near =
-        depth.at(std::clamp(cx, 0, depth.width - 1), std::clamp(cy, 0, depth.height - 1));
+        depth.at(std::clamp(w.cx, 0, depth.width - 1), std::clamp(w.cy, 0, depth.height - 1));
     side_.clear();
     for (std::size_t i = 0; i < window_.size(); ++i) {
       if (std::abs(window_z_[i] - z_near) < tol) side_.push_back(window_[i]);
@@ -111,19 +110,26 @@ Eigen::Vector2d Lifter::depth_pixel(const Eigen::Vector2d& pixel, const DepthMap
   return {(pixel.x() + 0.5) * sx - 0.5, (pixel.y() + 0.5) * sy - 0.5};
 }
 
+Lifter::Window Lifter::window_around(const Eigen::Vector2d& dp, const DepthMap& depth) const {
+  const int r = params_.depth_window;
+  Window w;
+  w.cx = static_cast<int>(std::lround(dp.x()));
+  w.cy = static_cast<int>(std::lround(dp.y()));
+  w.x0 = std::max(w.cx - r, 0);
+  w.x1 = std::min(w.cx + r, depth.width - 1);
+  w.y0 = std::max(w.cy - r, 0);
+  w.y1 = std::min(w.cy + r, depth.height - 1);
+  return w;
+}
+
 void Lifter::prefetch_windows(const std::vector<Detection>& detections,
                               const DepthMap& depth) const {
-  const int r = params_.depth_window;
   for (const Detection& det : detections) {
-    const Eigen::Vector2d dp = depth_pixel({det.u_px, det.v_px}, depth);
-    const int cx = static_cast<int>(std::lround(dp.x())),
-              cy = static_cast<int>(std::lround(dp.y()));
-    if (cx < 0 || cy < 0 || cx >= depth.width || cy >= depth.height) continue;
-    const int x0 = std::max(cx - r, 0), x1 = std::min(cx + r, depth.width - 1);
-    for (int y = std::max(cy - r, 0); y <= std::min(cy + r, depth.height - 1); ++y) {
-      __builtin_prefetch(&depth.z_m[static_cast<std::size_t>(y) * depth.width + x0]);
-      __builtin_prefetch(&depth.z_m[static_cast<std::size_t>(y) * depth.width + x1]);
-      rays_.prefetch(x0, x1, y);
+    const Window w = window_around(depth_pixel({det.u_px, det.v_px}, depth), depth);
+    for (int y = w.y0; y <= w.y1 && w.x0 <= w.x1; ++y) {
+      __builtin_prefetch(&depth.z_m[static_cast<std::size_t>(y) * depth.width + w.x0]);
+      __builtin_prefetch(&depth.z_m[static_cast<std::size_t>(y) * depth.width + w.x1]);
+      rays_.prefetch(w.x0, w.x1, y);
     }
   }
 }

@@ -55,6 +55,12 @@ class Lifter {
                      const DepthMap& depth, Eigen::Vector3d* p);
   // IR pixel -> depth-map pixel coordinates (surface.h).
   Eigen::Vector2d depth_pixel(const Eigen::Vector2d& pixel, const DepthMap& depth) const;
+  // The depth window around depth-map point dp: its centre pixel and its bounds
+  // clipped to the map (empty, x0 > x1 or y0 > y1, when dp lies far outside).
+  struct Window {
+    int cx, cy, x0, x1, y0, y1;
+  };
+  Window window_around(const Eigen::Vector2d& dp, const DepthMap& depth) const;
   // Asks the memory system for every dot's depth window (and its rays) at once: a
   // frame's depth map is new memory, and fetched one window at a time its cache
   // misses would not overlap.

@@ -704,9 +704,12 @@ class Demo:
                     self.host.request_time_sync()
                     last_sync = now
                 self.greet(schedule)
-                if bench and len(streaming) == self.n:
-                    if now - max(streaming.values()) >= BENCH_STEADY_S:
-                        break
+                # Bench: the measured window opens when the last module starts streaming.
+                steady_since = (
+                    max(streaming.values()) if bench and len(streaming) == self.n else None
+                )
+                if steady_since is not None and now - steady_since >= BENCH_STEADY_S:
+                    break
                 for mid, fr, t_rx in self.host.poll(0.02):
                     m = mid - DEVICE_ID_BASE
                     if not 0 <= m < self.n:
@@ -748,14 +751,12 @@ class Demo:
                     pr.last = est if ok else pr.last
                 if now - last_draw > 0.25 or not alive:
                     last_draw = now
-                    if bench:  # the measured window, once every module streams
-                        progress = (
-                            (now - max(streaming.values())) / BENCH_STEADY_S
-                            if len(streaming) == self.n
-                            else 0.0
-                        )
-                    else:
+                    if not bench:
                         progress = received / max(total, 1)
+                    elif steady_since is not None:
+                        progress = (now - steady_since) / BENCH_STEADY_S
+                    else:
+                        progress = 0.0
                     view.draw(self.live_lines(pairs, received, progress, start), force=not alive)
                 if not alive and not drained:
                     drained = True  # one more pass to take the last datagrams

@@ -35,6 +35,20 @@ Rigid pose_at(double t, double speed) {
   return Rigid{look_rotation(Eigen::Vector3d(0, 0, 1.8) - c, 0.4 + 0.5 * t), c};
 }
 
+// A narrow view of a far pattern: about 20 noisy dots, where one frame often
+// cannot tell the pose from its near-180-degree roll twin (PATTERN.md). The
+// projector at x metres (y 0.05, z 0.3) aims at the wall 2.2 m away, rolling.
+Scene narrow_far_view(std::mt19937& rng, double x, double t) {
+  SceneOptions narrow;
+  narrow.half_fov_x = 0.16;
+  narrow.half_fov_y = 0.12;
+  narrow.outliers = 1;
+  const Eigen::Vector3d n(0.0, 0.0, -1.0);
+  const Eigen::Vector3d c(x, 0.05, 0.3);
+  const Rigid pose{look_rotation(Eigen::Vector3d(0.05, 0, 2.2) - c, 2.0 + 0.2 * t), c};
+  return observe(model(), rng, pose, n, n.dot(Eigen::Vector3d(0, 0, 2.2)), narrow);
+}
+
 }  // namespace
 
 TEST(Tracker, FollowsASmoothTrajectoryOnTheFastPath) {
@@ -139,18 +153,7 @@ TEST(DeviceModel, LoadsAndComposes) {
 }
 
 TEST(Tracker, SettlesTheRollTwinOverTime) {
-  // A narrow view of a far pattern: about 20 noisy dots, where one frame often
-  // cannot tell the pose from its near-180-degree roll twin (PATTERN.md).
-  SceneOptions narrow;
-  narrow.half_fov_x = 0.16;
-  narrow.half_fov_y = 0.12;
-  narrow.outliers = 1;
-  const Eigen::Vector3d n = Eigen::Vector3d(0.0, 0.0, -1.0);
-  const double d = n.dot(Eigen::Vector3d(0, 0, 2.2));
-  auto pose = [](double t) {
-    const Eigen::Vector3d c(-0.25 + 0.1 * t, 0.05, 0.3);
-    return Rigid{look_rotation(Eigen::Vector3d(0.05, 0, 2.2) - c, 2.0 + 0.2 * t), c};
-  };
+  // The narrow view of a far pattern (narrow_far_view), moving right.
   int single_twins = 0, tracker_twins = 0, counted = 0;
   for (int seed = 0; seed < 3; ++seed) {
     Tracker trk(model());
@@ -158,7 +161,7 @@ TEST(Tracker, SettlesTheRollTwinOverTime) {
     std::mt19937 rng(100 + seed);
     for (int k = 0; k < 45; ++k) {
       const double t = k / 30.0;
-      const Scene s = observe(model(), rng, pose(t), n, d, narrow);
+      const Scene s = narrow_far_view(rng, -0.25 + 0.1 * t, t);
       const auto e = trk.update(s.points, t);
       const auto f = single.estimate(s.points);
       if (k < 15) continue;  // the tracker needs a few frames of evidence
@@ -174,21 +177,11 @@ TEST(Tracker, SettlesTheRollTwinOverTime) {
 }
 
 TEST(Tracker, ASettledTrackSurvivesTheTwinRechecks) {
-  // The narrow view of SettlesTheRollTwinOverTime for five seconds: once the track
-  // has settled against its roll twin, the twin is weighed again every twin_recheck
-  // seconds. Noise must not flip a settled track then: one frame's say (up to
-  // twin_frame_clip) is more than twin_switch, so weighing must go on from the
-  // evidence so far, not from zero.
-  SceneOptions narrow;
-  narrow.half_fov_x = 0.16;
-  narrow.half_fov_y = 0.12;
-  narrow.outliers = 1;
-  const Eigen::Vector3d n = Eigen::Vector3d(0.0, 0.0, -1.0);
-  const double d = n.dot(Eigen::Vector3d(0, 0, 2.2));
-  auto pose = [](double t) {
-    const Eigen::Vector3d c(-0.25 + 0.1 * std::sin(t), 0.05, 0.3);
-    return Rigid{look_rotation(Eigen::Vector3d(0.05, 0, 2.2) - c, 2.0 + 0.2 * t), c};
-  };
+  // The narrow view of a far pattern (narrow_far_view), swaying, for five seconds:
+  // once the track has settled against its roll twin, the twin is weighed again
+  // every twin_recheck seconds. Noise must not flip a settled track then: one
+  // frame's say (up to twin_frame_clip) is more than twin_switch, so weighing must
+  // go on from the evidence so far, not from zero.
   int wrong = 0, counted = 0;
   // Settled early and weighed again often, so a recheck comes every few frames.
   pt::pose::TrackerOptions often;
@@ -199,7 +192,7 @@ TEST(Tracker, ASettledTrackSurvivesTheTwinRechecks) {
     std::mt19937 rng(300 + seed);
     for (int k = 0; k < 150; ++k) {
       const double t = k / 30.0;
-      const Scene s = observe(model(), rng, pose(t), n, d, narrow);
+      const Scene s = narrow_far_view(rng, -0.25 + 0.1 * std::sin(t), t);
       const auto e = trk.update(s.points, t);
       if (k < 45) continue;  // settled by then
       ++counted;
