@@ -33,6 +33,7 @@ Link::Link(std::unique_ptr<Transport> transport, const LinkParams& params, LinkK
       name_(transport_->name()),
       rx_state_(std::make_unique<Reassembly>(params.hid_report_bytes)) {
   if (params_.queue_messages < 1) params_.queue_messages = 1;
+  write_through_ = transport_->write_never_blocks();
   if (::pipe2(wake_, O_NONBLOCK | O_CLOEXEC) != 0) wake_[0] = wake_[1] = -1;
 }
 
@@ -66,6 +67,14 @@ void Link::stop() {
   if (wake_[1] >= 0) (void)!::write(wake_[1], "x", 1);
   cv_.notify_all();
   if (thread_.joinable()) thread_.join();
+  close_transport();
+}
+
+void Link::close_transport() {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    open_ = false;
+  }
   transport_->close();
 }
 
@@ -86,6 +95,14 @@ bool Link::send_message(uint64_t module_id, const wire::Payload& payload, std::s
 void Link::push(std::vector<Unit> units) {
   {
     std::lock_guard<std::mutex> lock(mutex_);
+    if (write_through_ && open_ && !writing_ && queue_.empty() && units.size() == 1) {
+      std::string err;
+      if (transport_->write(units.front(), &err)) {
+        ++stats_.sent;
+        return;
+      }
+      // The I/O thread writes it again and reconnects if that fails too.
+    }
     while (static_cast<int>(queue_.size()) >= params_.queue_messages) {
       queue_.pop_front();
       ++stats_.dropped;
@@ -108,7 +125,7 @@ void Link::receive() {
     const long n = transport_->read(buf, sizeof(buf), &err);
     if (n < 0) {
       PT_WARN(name_ << ": " << err << "; reconnecting");
-      transport_->close();
+      close_transport();
       return;
     }
     if (n == 0) return;
@@ -168,6 +185,7 @@ void Link::run() {
         std::lock_guard<std::mutex> lock(mutex_);
         stats_.connected = true;
         down_ = false;
+        open_ = true;
         if (was_connected) ++stats_.reconnects;
         was_connected = true;
         if (warned) PT_INFO(name_ << ": connected again");
@@ -201,6 +219,7 @@ void Link::run() {
         if (queue_.empty()) break;
         msg = std::move(queue_.front());
         queue_.pop_front();
+        writing_ = true;
       }
       bool ok = true;
       for (const Unit& u : msg) {
@@ -211,6 +230,7 @@ void Link::run() {
         }
       }
       std::lock_guard<std::mutex> lock(mutex_);
+      writing_ = false;
       if (ok) {
         ++stats_.sent;
       } else {
@@ -220,6 +240,7 @@ void Link::run() {
       if (!ok) {
         PT_WARN(name_ << ": " << err << "; reconnecting");
         warned = true;
+        open_ = false;  // mutex_ held: push() sees it before the transport closes
         transport_->close();
         break;
       }

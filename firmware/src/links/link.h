@@ -3,13 +3,14 @@
 //
 // send_frame()/send_message() encode on the caller's thread and queue the
 // units of one message; the queue holds at most queue_messages messages and
-// drops the oldest when full (counted in stats().dropped). One I/O thread
-// writes queued messages, reads host -> module bytes and, on any transport
-// error, closes and reopens the transport every reconnect_ms until it is
-// back (counted in stats().reconnects). Received bytes are put back into
-// whole wire messages (stream: Deframer; HID: report reassembly; UDP: one
-// datagram) and handed to the message handler on the I/O thread together
-// with the module clock (CLOCK_MONOTONIC, ns) at reception.
+// drops the oldest when full (counted in stats().dropped). On a transport
+// whose writes never block (UDP) a one-unit message meeting an empty queue is
+// written at once on the caller's thread, which saves waking the I/O thread
+// for every frame. One I/O thread writes queued messages, reads host -> module bytes and, on any
+// transport error, closes and reopens the transport every reconnect_ms until it is back (counted in
+// stats().reconnects). Received bytes are put back into whole wire messages (stream: Deframer; HID:
+// report reassembly; UDP: one datagram) and handed to the message handler on the I/O thread
+// together with the module clock (CLOCK_MONOTONIC, ns) at reception.
 #pragma once
 
 #include <atomic>
@@ -69,6 +70,8 @@ class Link {
   void push(std::vector<Unit> units);
   void run();
   void receive();
+  // Closes the transport after marking it closed for push() (I/O thread only).
+  void close_transport();
 
   std::unique_ptr<Transport> transport_;
   LinkParams params_;
@@ -83,8 +86,11 @@ class Link {
   LinkStats stats_;
   bool running_ = false;
   bool draining_ = false;
-  bool down_ = false;       // the last open attempt failed
-  int wake_[2] = {-1, -1};  // self-pipe: wakes the I/O thread's poll()
+  bool down_ = false;           // the last open attempt failed
+  bool open_ = false;           // the transport is open (set by the I/O thread)
+  bool writing_ = false;        // the I/O thread is writing a message it took off the queue
+  bool write_through_ = false;  // transport_->write_never_blocks()
+  int wake_[2] = {-1, -1};      // self-pipe: wakes the I/O thread's poll()
   std::thread thread_;
   std::vector<uint8_t> rx_;
   struct Reassembly;

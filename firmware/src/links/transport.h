@@ -41,6 +41,9 @@ class Transport {
   virtual void close() = 0;
   // Writes one unit completely; false with *error (the caller closes and reopens).
   virtual bool write(const std::vector<uint8_t>& unit, std::string* error) = 0;
+  // True when write() returns at once whatever the host does (a datagram socket
+  // drops what does not fit). The link then writes from the sender's thread.
+  virtual bool write_never_blocks() const { return false; }
   // File descriptor to poll for host -> module data, or -1 when there is none.
   virtual int read_fd() const { return -1; }
   // Non-blocking read after read_fd() polled readable: bytes read, 0 if

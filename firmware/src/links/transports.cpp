@@ -116,6 +116,7 @@ class UdpTransport : public FdTransport {
     *error = n < 0 ? errno_text("send") : std::string("short datagram write");
     return false;
   }
+  bool write_never_blocks() const override { return true; }
   long read(uint8_t* buf, std::size_t cap, std::string* error) override {
     const ssize_t n = ::recv(fd_, buf, cap, 0);
     if (n >= 0) return n;

@@ -1,6 +1,7 @@
 // Links over real OS transports: a UDP socket, a pty (the CDC-ACM gadget's
 // stand-in), a FIFO carrying HID reports, and a JSON-lines file; the host
-// going away and coming back; the bounded drop-oldest queue.
+// going away and coming back; the bounded drop-oldest queue; writing on the
+// sender's thread when the transport never blocks.
 #include <arpa/inet.h>
 #include <fcntl.h>
 #include <gtest/gtest.h>
@@ -10,7 +11,9 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
+#include <mutex>
 #include <nlohmann/json.hpp>
 #include <thread>
 
@@ -262,6 +265,69 @@ TEST(Link, BoundedQueueDropsOldest) {
   EXPECT_TRUE(wait_for([&] { return link.stats().sent == 5; }));
   link.stop();
   EXPECT_EQ(raw->written, (std::vector<uint32_t>{0, 7, 8, 9, 10}));
+}
+
+// A transport like a datagram socket: writes return at once. One write can be
+// made to fail, as a socket error would.
+class InstantTransport : public Transport {
+ public:
+  struct Write {
+    uint32_t sequence;
+    std::thread::id thread;
+  };
+  std::mutex mutex;
+  std::vector<Write> written;
+  int fail_next = 0;
+  std::string name() const override { return "instant"; }
+  bool open(std::string*) override { return open_ = true; }
+  bool is_open() const override { return open_; }
+  void close() override { open_ = false; }
+  bool write_never_blocks() const override { return true; }
+  bool write(const std::vector<uint8_t>& unit, std::string* error) override {
+    std::lock_guard<std::mutex> lock(mutex);
+    if (fail_next > 0) {
+      --fail_next;
+      *error = "injected failure";
+      return false;
+    }
+    const auto j = nlohmann::json::parse(unit.begin(), unit.end());
+    written.push_back({j["sequence"].get<uint32_t>(), std::this_thread::get_id()});
+    return true;
+  }
+  bool open_ = false;
+};
+
+TEST(Link, NonBlockingTransportIsWrittenOnTheSendersThreadInOrder) {
+  auto t = std::make_unique<InstantTransport>();
+  InstantTransport* raw = t.get();
+  Link link(std::move(t), LinkParams{}, LinkKind::kJsonl, make_jsonl_encoder());
+  link.start(nullptr);
+  ASSERT_TRUE(wait_for([&] { return link.stats().connected; }));
+  std::string err;
+  for (uint32_t i = 0; i < 10; ++i) {
+    ASSERT_TRUE(link.send_frame(make_frame(i, 1), &err));
+    EXPECT_EQ(link.stats().sent, i + 1);  // written before send_frame returned
+  }
+  // A failed write is handed to the I/O thread, which writes it again.
+  {
+    std::lock_guard<std::mutex> lock(raw->mutex);
+    raw->fail_next = 1;
+  }
+  ASSERT_TRUE(link.send_frame(make_frame(10, 1), &err));
+  EXPECT_TRUE(wait_for([&] { return link.stats().sent == 11; }));
+  ASSERT_TRUE(link.send_frame(make_frame(11, 1), &err));
+  EXPECT_EQ(link.stats().sent, 12u);
+  link.stop();
+  EXPECT_EQ(link.stats().dropped, 0u);
+  ASSERT_EQ(raw->written.size(), 12u);
+  for (uint32_t i = 0; i < 12; ++i) {
+    EXPECT_EQ(raw->written[i].sequence, i);
+    if (i == 10) {
+      EXPECT_NE(raw->written[i].thread, std::this_thread::get_id());
+    } else {
+      EXPECT_EQ(raw->written[i].thread, std::this_thread::get_id()) << "frame " << i;
+    }
+  }
 }
 
 TEST(Link, JsonLinesFile) {
