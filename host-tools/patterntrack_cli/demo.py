@@ -53,6 +53,8 @@ MAX_DEVICES = 8
 MAX_SCHEDULE_SUPERFRAMES = 40
 DEVICE_ID_BASE = 0x5054_0000_0000_0100  # module ids of the demo's devices
 BENCH_MODULE_NICE = 10  # --bench: modules run below the host's priority
+NAN3 = np.full(3, np.nan)  # a missing position (shared, never written)
+NAN33 = np.full((3, 3), np.nan)  # a missing rotation
 BENCH_STEADY_S = 3.0  # --bench: seconds measured once every module streams
 DECODE_ALLOWANCE_S = 0.03  # CPU s per frame allowed for a module's decode-ahead
 
@@ -201,16 +203,27 @@ class PairTrack:
     peer: int
     tracker: object
     times: list = field(default_factory=list)  # scene time of each frame
-    est: list = field(default_factory=list)  # (3,) estimated projector position or None
-    true: list = field(default_factory=list)  # (3,) true projector position
-    pos_err: list = field(default_factory=list)  # metres (nan without an estimate)
-    ang_err: list = field(default_factory=list)  # radians
+    est: list = field(default_factory=list)  # (3,) estimated projector position, nan if none
+    true: list = field(default_factory=list)  # (3,) true projector position, nan if none
+    est_R: list = field(default_factory=list)  # (3, 3) estimated projector rotation, nan if none
+    true_R: list = field(default_factory=list)  # (3, 3) true projector rotation, nan if none
     latency_s: list = field(default_factory=list)
     host_s: list = field(default_factory=list)  # decode-to-pose time on the host
     link_s: list = field(default_factory=list)  # exposure timestamp to datagram received
     arrivals: list = field(default_factory=list)  # host monotonic s of each frame
     last: object = None
     lap: int = 0  # --bench: the pass over the frames being tracked
+
+    def errors(self, last: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(position error m, angular error rad) of every frame, or of the `last` few;
+        nan where there was no estimate or no truth. Computed when asked, not per frame."""
+        k = -last if last else 0
+        if not self.est[k:]:
+            return np.zeros(0), np.zeros(0)
+        pos = np.linalg.norm(np.array(self.est[k:]) - np.array(self.true[k:]), axis=1)
+        # angle of R_est^T R_true: trace = sum of the elementwise product
+        c = (np.einsum("kij,kij->k", np.array(self.est_R[k:]), np.array(self.true_R[k:])) - 1) / 2
+        return pos, np.arccos(np.clip(c, -1.0, 1.0))
 
 
 class Host:
@@ -618,7 +631,6 @@ class Demo:
         from patterntrack.capture import Capture, truth_peers
 
         from . import modules
-        from .eval import rotation_angle
 
         n_sf = int(round(self.args.seconds * SUPERFRAME_HZ))
         t_off = 2.0  # scene time after the schedule phase
@@ -740,14 +752,10 @@ class Demo:
                         pr.latency_s.append((t_pose - exp_host) * 1e-9)
                         pr.link_s.append((t_rx - exp_host) * 1e-9)
                     ok = est is not None and est.ok and tr is not None
-                    pr.true.append(tr.t if tr is not None else np.full(3, np.nan))
-                    pr.est.append(np.asarray(est.t) if ok else np.full(3, np.nan))
-                    if ok:
-                        pr.pos_err.append(float(np.linalg.norm(np.asarray(est.t) - tr.t)))
-                        pr.ang_err.append(rotation_angle(np.asarray(est.R), tr.R))
-                    else:
-                        pr.pos_err.append(math.nan)
-                        pr.ang_err.append(math.nan)
+                    pr.true.append(tr.t if tr is not None else NAN3)
+                    pr.true_R.append(tr.R if tr is not None else NAN33)
+                    pr.est.append(est.t if ok else NAN3)
+                    pr.est_R.append(est.R if ok else NAN33)
                     pr.last = est if ok else pr.last
                 if now - last_draw > 0.25 or not alive:
                     last_draw = now
@@ -793,15 +801,14 @@ class Demo:
                 if e is None
                 else "({:+.3f}, {:+.3f}, {:+.3f})".format(*np.asarray(e.t))
             )
-            recent = [x for x in pr.pos_err[-15:] if math.isfinite(x)]
-            recent_a = [x for x in pr.ang_err[-15:] if math.isfinite(x)]
+            recent, recent_a = (e[np.isfinite(e)] for e in pr.errors(last=15))
             arr = pr.arrivals[-31:]
             fps = (len(arr) - 1) / (arr[-1] - arr[0]) if len(arr) > 1 and arr[-1] > arr[0] else 0.0
             lat = np.median(pr.latency_s[-30:]) * 1e3 if pr.latency_s else math.nan
-            ang = np.degrees(np.mean(recent_a)) if recent_a else math.nan
+            ang = np.degrees(np.mean(recent_a)) if len(recent_a) else math.nan
             lines.append(
                 f"  {device_name(m)} {device_name(p)}  {pos:>28s}   "
-                f"{_fmt_cm(np.mean(recent) if recent else math.nan)}  "
+                f"{_fmt_cm(np.mean(recent) if len(recent) else math.nan)}  "
                 f"{ang:6.2f}  {fps:5.1f}  {lat:7.2f}"
             )
         return lines
@@ -821,8 +828,7 @@ def summarize(result: dict, n: int) -> tuple[list[str], dict, dict | None]:
     all_pos, all_ang, all_lat = [], [], []
     stats = {}
     for (m, p), pr in sorted(pairs.items()):
-        pe = np.array(pr.pos_err)
-        ae = np.array(pr.ang_err)
+        pe, ae = pr.errors()
         ok = np.isfinite(pe)
         fps = 0.0
         if len(pr.arrivals) > 1:
@@ -939,6 +945,7 @@ def plot(result: dict, seed: int, n: int, path: Path) -> None:
     fig, axes = plt.subplots(1, 4, figsize=(20, 5), constrained_layout=True)
     ax_xy, ax_z, ax_e, ax_a = axes
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    worst_ang = 0.0  # radians
     for k, ((m, p), pr) in enumerate(pairs):
         if not pr.times:
             continue
@@ -951,8 +958,10 @@ def plot(result: dict, seed: int, n: int, path: Path) -> None:
         ax_xy.plot(est[:, 0], est[:, 2], ".", color=col, ms=2, label=f"{lab}: estimate")
         ax_z.plot(t, true[:, 1], "-", color=col, lw=2, alpha=0.4)
         ax_z.plot(t, est[:, 1], ".", color=col, ms=2)
-        ax_e.plot(t, np.array(pr.pos_err) * 100, ".", color=col, ms=3, label=lab)
-        ax_a.plot(t, np.degrees(np.array(pr.ang_err)), ".", color=col, ms=3)
+        pos_err, ang_err = pr.errors()
+        ax_e.plot(t, pos_err * 100, ".", color=col, ms=3, label=lab)
+        ax_a.plot(t, np.degrees(ang_err), ".", color=col, ms=3)
+        worst_ang = max(worst_ang, float(np.nanmax(ang_err, initial=0.0)))
     ax_xy.set_xlabel("x in the module's camera frame (m)")
     ax_xy.set_ylabel("z (forward) (m)")
     ax_xy.set_title("peer projector position: estimate (dots) vs truth (line)")
@@ -967,7 +976,7 @@ def plot(result: dict, seed: int, n: int, path: Path) -> None:
     ax_a.set_xlabel("time (s)")
     ax_a.set_ylabel("angular error (deg)")
     # Linear while every error is small; symlog keeps a 180-degree twin and 0.05 deg readable.
-    if max((max(pr.ang_err, default=0.0) for _, pr in pairs), default=0.0) > np.radians(5.0):
+    if worst_ang > np.radians(5.0):
         ax_a.set_yscale("symlog", linthresh=1.0)
     else:
         ax_a.set_ylim(bottom=0.0)
