@@ -357,44 +357,50 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
   squares_.resize(cap * gx_);
   fits_.resize(static_cast<std::size_t>(gx_));
   // With t a multiple of 4 every tile samples the same grid (even rows y,
-  // columns x = (y & 2) + 4 j): a tile row's sampled rows are gathered whole
-  // (long strided loops, vectorised) into grid_, and each tile copies its part.
-  const bool on_grid = t % 4 == 0;
+  // columns x = (y & 2) + 4 j), and when both staggers reach the same last
+  // column (width % 4 is 0 or 3) each grid column has a sample in every
+  // sampled row: a tile row's samples are stored column by column, so each
+  // tile's are contiguous where they are gathered (the statistics below do
+  // not depend on the order of a tile's samples).
+  const bool on_grid = t % 4 == 0 && (width_ % 4 == 0 || width_ % 4 == 3);
   const int gw = (width_ + 3) / 4;  // grid columns
-  if (on_grid) grid_.resize(static_cast<std::size_t>(t / 2) * gw);
+  const int t4 = t / 4;             // grid columns per tile
   // Noise floor in S units (u12 / 16).
   const float floor_sigma = static_cast<float>(params_.noise_floor_dn) / scale8_ * 16.0f;
   // A tile row at a time, each step over all its tiles in turn: the tiles'
   // chains of dependent steps (bisection, clipping) then overlap.
   for (int ty = 0; ty < gy_; ++ty) {
     const int y0 = ty * t, y1 = std::min(height_, (ty + 1) * t);
+    const int rows = (y1 - y0 + 1) / 2;  // sampled rows
     for (int y = y0; on_grid && y < y1; y += 2) {
       const uint16_t* __restrict sm = &smooth_[static_cast<std::size_t>(y) * width_];
       const uint16_t* __restrict bk = &back_[static_cast<std::size_t>(y) * width_];
-      int32_t* __restrict g = &grid_[static_cast<std::size_t>((y - y0) / 2) * gw];
-      const int o = y & 2, cnt = (width_ - o + 3) / 4;
-      for (int j = 0; j < cnt; ++j) g[j] = static_cast<int32_t>(sm[o + 4 * j]) - bk[o + 4 * j];
+      int32_t* __restrict g = &samples_[static_cast<std::size_t>((y - y0) / 2)];
+      const int o = y & 2;
+      for (int j = 0; j < gw; ++j) {
+        g[static_cast<std::size_t>(j) * rows] = static_cast<int32_t>(sm[o + 4 * j]) - bk[o + 4 * j];
+      }
     }
     for (int tx = 0; tx < gx_; ++tx) {
-      int32_t* __restrict const smp = &samples_[tx * cap];
-      uint32_t* __restrict const sq = &squares_[tx * cap];
+      TileFit& f = fits_[tx];
+      f.first = on_grid ? static_cast<std::size_t>(tx) * t4 * rows : tx * cap;
+      int32_t* __restrict const smp = &samples_[f.first];
+      uint32_t* __restrict const sq = &squares_[f.first];
       int n = 0;
-      const int x1 = std::min(width_, (tx + 1) * t);
-      for (int y = y0; y < y1; y += 2) {
-        const int x0 = tx * t + (y & 2);
-        const int cnt = std::max(0, (x1 - x0 + 3) / 4);
-        if (on_grid) {
-          const int32_t* __restrict g =
-              &grid_[static_cast<std::size_t>((y - y0) / 2) * gw + x0 / 4];
-          for (int i = 0; i < cnt; ++i) smp[n + i] = g[i];
-        } else {
+      if (on_grid) {
+        n = std::min(t4, gw - tx * t4) * rows;
+      } else {
+        const int x1 = std::min(width_, (tx + 1) * t);
+        for (int y = y0; y < y1; y += 2) {
+          const int x0 = tx * t + (y & 2);
+          const int cnt = std::max(0, (x1 - x0 + 3) / 4);
           const uint16_t* __restrict sm = &smooth_[static_cast<std::size_t>(y) * width_];
           const uint16_t* __restrict bk = &back_[static_cast<std::size_t>(y) * width_];
           for (int i = 0; i < cnt; ++i) {
             smp[n + i] = static_cast<int32_t>(sm[x0 + 4 * i]) - bk[x0 + 4 * i];
           }
+          n += cnt;
         }
-        n += cnt;
       }
       if (n == 0) smp[n++] = 0;
       // Sums of v and v^2, exact: |v| < 2^16, so v^2 fits uint32 (taken modulo
@@ -416,7 +422,6 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
         s2 += sq[k];
         differ |= uv ^ static_cast<uint32_t>(v0);
       }
-      TileFit& f = fits_[tx];
       f.n = n;
       f.centre = static_cast<double>(s1) / n;
       f.sd = std::sqrt(std::max(0.0, static_cast<double>(s2) / n - f.centre * f.centre));
@@ -442,7 +447,7 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
         if (f.at - f.below <= 1) continue;
         open = true;
         const int32_t mid = f.below + (f.at - f.below) / 2;
-        if (count_le(&samples_[tx * cap], f.n, f.v0 + mid * (1 << f.step)) > f.n / 2) {
+        if (count_le(&samples_[f.first], f.n, f.v0 + mid * (1 << f.step)) > f.n / 2) {
           f.at = mid;
         } else {
           f.below = mid;
@@ -459,8 +464,8 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
       for (int tx = 0; tx < gx_; ++tx) {
         TileFit& f = fits_[tx];
         if (f.clipped) continue;
-        const int32_t* __restrict smp = &samples_[tx * cap];
-        const uint32_t* __restrict sq = &squares_[tx * cap];
+        const int32_t* __restrict smp = &samples_[f.first];
+        const uint32_t* __restrict sq = &squares_[f.first];
         const int clip_lo = static_cast<int>(std::ceil(f.centre - 3.0 * f.sd));
         const int clip_hi = static_cast<int>(std::floor(f.centre + 3.0 * f.sd));
         int64_t c1 = 0;

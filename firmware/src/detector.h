@@ -119,15 +119,15 @@ class Detector {
   std::vector<int16_t> pre_;  // label() prefilter bound for one pair of tile rows, S / 2 units
   // Statistics of one tile of the row being fitted.
   struct TileFit {
-    int n;       // samples
-    int32_t v0;  // the first; all are v0 + 2^step k for integers k
+    std::size_t first;  // index of its first sample in samples_ and squares_
+    int n;              // samples
+    int32_t v0;         // the first; all are v0 + 2^step k for integers k
     int step;
     int32_t below, at;  // median bracket in k: count(<= below) <= n / 2 < count(<= at)
     int32_t median;
     double centre, sd;  // mean (then median, clipped mean) and standard deviation
     bool clipped;       // clipping stopped: fewer than 2 samples left
   };
-  std::vector<int32_t> grid_;      // S - B at the sample pixels of one tile row's rows
   std::vector<int32_t> samples_;   // S - B at the sample pixels, per tile of one tile row
   std::vector<uint32_t> squares_;  // their squares
   std::vector<TileFit> fits_;      // per tile of that row
