@@ -511,16 +511,18 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
   // The threshold interpolated along x once per tile row, rounded down (label()
   // interpolates between tile rows); background and noise only where blobs are.
   thr_q_.resize(static_cast<std::size_t>(gy_) * width_);
-  const int* __restrict i0 = col_i0_.data();
-  const int* __restrict i1 = col_i1_.data();
   const float* __restrict cw = col_w_.data();
   for (int ty = 0; ty < gy_; ++ty) {
     const float* row = &tile_thr_[static_cast<std::size_t>(ty) * gx_];
     int32_t* __restrict q = &thr_q_[static_cast<std::size_t>(ty) * width_];
-    for (int x = 0; x < width_; ++x) {
-      const float a = row[i0[x]], b = row[i1[x]];
-      const float thr = a + cw[x] * (b - a);  // as along_x()
-      q[x] = static_cast<int32_t>(std::clamp(std::floor(thr), -65535.0f, 65535.0f));
+    // A span of columns between the same two tile centres at a time.
+    for (std::size_t s = 0; s + 1 < col_span_.size(); ++s) {
+      const int xa = col_span_[s], xb = col_span_[s + 1];
+      const float a = row[col_i0_[xa]], b = row[col_i1_[xa]];
+      for (int x = xa; x < xb; ++x) {
+        const float thr = a + cw[x] * (b - a);  // as along_x()
+        q[x] = static_cast<int32_t>(std::clamp(std::floor(thr), -65535.0f, 65535.0f));
+      }
     }
   }
 }
@@ -632,6 +634,13 @@ void Detector::detect(const ImageView& image, std::vector<Detection>* out, bool*
     height_ = image.height;
     axis_weights(width_, params_.tile_px, &col_i0_, &col_i1_, &col_w_);
     axis_weights(height_, params_.tile_px, &row_i0_, &row_i1_, &row_w_);
+    col_span_.clear();
+    for (int x = 0; x < width_; ++x) {
+      if (x == 0 || col_i0_[x] != col_i0_[x - 1] || col_i1_[x] != col_i1_[x - 1]) {
+        col_span_.push_back(x);
+      }
+    }
+    col_span_.push_back(width_);
   }
   const uint32_t full_scale = std::max<uint32_t>(image.full_scale, 1);
   // 8-bit DN per u12: input DN per u12 is 1/16 (8-bit) or 16 (16-bit).

@@ -112,6 +112,7 @@ class Detector {
   std::vector<float> tile_bg_, tile_thr_, tile_sigma_;
   std::vector<int> col_i0_, col_i1_;
   std::vector<float> col_w_;
+  std::vector<int> col_span_;  // first columns of the spans of equal col_i0_, col_i1_; then width
   std::vector<int> row_i0_, row_i1_;
   std::vector<float> row_w_;
   // Threshold per tile row, interpolated along x, rounded down, S units.
