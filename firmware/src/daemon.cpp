@@ -42,7 +42,9 @@ std::unique_ptr<FrameSource> make_source(const SourceSpec& spec, const DaemonCon
             "sim source needs a capture folder: use sim:DIR or set sim.dir in the config "
             "(write one with `patterntrack simulate --out DIR`)");
       }
-      return std::make_unique<FileSource>(dir, cfg.sim.fps, !once, true);
+      auto sim = std::make_unique<FileSource>(dir, cfg.sim.fps, !once, true);
+      sim->set_drop_after_frames(cfg.camera.buffers);  // as a camera with that many buffers
+      return sim;
     }
     case SourceSpec::Kind::kLibcamera:
 #ifdef PT_HAVE_LIBCAMERA
@@ -258,7 +260,11 @@ int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
   if (cfg.plane) host_surface.plane = cfg.plane;
   bool stream_enabled = true;
   bool send_unlifted = true;
-  uint32_t sequence = 0, captured = 0, sent_frames = 0, bad_frames = 0;
+  // DotFrame.sequence: the source's frame counter, offset so that it keeps
+  // counting up across camera restarts (a sensor starts again at 0).
+  uint32_t sequence_offset = 0, next_sequence = 0;
+  uint32_t captured = 0, sent_frames = 0, bad_frames = 0;
+  uint64_t lost_frames = 0;  // sequence gaps: frames the source had that were not taken
   int64_t last_status = monotonic_now_ns();
   int64_t rate_t0 = last_status;
   uint32_t rate_n0 = 0;
@@ -324,6 +330,7 @@ int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
       PT_WARN("no frame from " << source->name() << " for " << cfg.camera.timeout_ms
                                << " ms; restarting the camera");
       source->stop();
+      sequence_offset = next_sequence;
       for (int attempt = 0; !stop.load(); ++attempt) {
         try {
           source->start();
@@ -341,7 +348,9 @@ int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
     if (source->is_camera() && f.row_time_ns == 0) {
       f.row_time_ns = static_cast<uint32_t>(cfg.slot.row_time_ns);
     }
-    frame.sequence = sequence++;
+    frame.sequence = sequence_offset + f.sequence;
+    if (frame.sequence > next_sequence) lost_frames += frame.sequence - next_sequence;
+    next_sequence = frame.sequence + 1;
     frame.slot = static_cast<uint8_t>(
         phase_lock.schedule().valid() ? phase_lock.schedule().capture_slot : 0);
     try {
@@ -396,9 +405,10 @@ int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
   source->stop();
   link.stop();
   const LinkStats ls = link.stats();
-  PT_INFO("stopped: " << captured << " frames, " << bad_frames << " bad, " << ls.sent
-                      << " messages sent, " << ls.dropped << " dropped, " << ls.reconnects
-                      << " reconnects, " << restarts << " camera restarts");
+  PT_INFO("stopped: " << captured << " frames, " << bad_frames << " bad, " << lost_frames
+                      << " skipped in the sequence (lost or bad), " << ls.sent << " messages sent, "
+                      << ls.dropped << " dropped, " << ls.reconnects << " reconnects, " << restarts
+                      << " camera restarts");
   (void)sent_frames;
   return exit_code;
 }

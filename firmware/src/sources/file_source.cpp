@@ -84,7 +84,7 @@ void FileSource::start() {
     PT_INFO(name() << ": " << ahead_.size() << " of " << folder_->size()
                    << " frames decoded ahead (" << (bytes >> 20) << " MiB)");
   }
-  index_ = 0;
+  position_ = 0;
   next_due_ns_ = monotonic_now_ns();
   frame_duration_ns_ = fps_ > 0 ? static_cast<int64_t>(std::llround(1e9 / fps_)) : 0;
 }
@@ -92,17 +92,31 @@ void FileSource::start() {
 const CameraModel& FileSource::camera() const { return folder_->camera(); }
 
 NextStatus FileSource::next(SourceFrame* frame, int, std::string* error) {
-  if (index_ >= folder_->size()) {
-    if (!loop_) return NextStatus::kEnd;
-    index_ = 0;
-  }
-  const std::size_t i = index_++;
+  const uint64_t size = folder_->size();
+  if (size == 0 || (!loop_ && position_ >= size)) return NextStatus::kEnd;
+  int64_t due_ns = 0;
   if (frame_duration_ns_ > 0) {
     sleep_until_ns(next_due_ns_);
-    next_due_ns_ += frame_duration_ns_;
     const int64_t now = monotonic_now_ns();
-    if (next_due_ns_ < now - frame_duration_ns_) next_due_ns_ = now;  // fell behind: resync
+    const int64_t behind = (now - next_due_ns_) / frame_duration_ns_;  // whole periods
+    if (live_ && drop_after_frames_ > 0 && behind > drop_after_frames_) {
+      uint64_t lost = static_cast<uint64_t>(behind);
+      if (!loop_) lost = std::min(lost, size - 1 - position_);
+      if (dropped_ == 0 && lost > 0) {
+        PT_WARN(name() << ": the daemon fell " << behind
+                       << " frames behind the stream; frames it misses are lost");
+      }
+      position_ += lost;
+      dropped_ += lost;
+      next_due_ns_ += static_cast<int64_t>(lost) * frame_duration_ns_;
+    } else if (behind > 1 && (!live_ || drop_after_frames_ == 0)) {
+      next_due_ns_ = now;  // fell behind, losing nothing: resync
+    }
+    due_ns = next_due_ns_;
+    next_due_ns_ += frame_duration_ns_;
   }
+  const std::size_t i = static_cast<std::size_t>(position_ % size);
+  frame->sequence = static_cast<uint32_t>(position_++);
   const CapturedFrame* cf = &current_;
   if (i < ahead_.size()) {
     if (!ahead_[i].error.empty()) {
@@ -123,10 +137,11 @@ NextStatus FileSource::next(SourceFrame* frame, int, std::string* error) {
   frame->name = folder_->frame_name(i);
   frame->exposure_us = cf->exposure_us.value_or(0);
   frame->row_time_ns = cf->row_time_ns.value_or(0);
-  if (live_ || !cf->timestamp_ns) {
+  if (live_) {
+    frame->timestamp_ns = due_ns > 0 ? due_ns : monotonic_now_ns();
+  } else if (!cf->timestamp_ns) {
     frame->timestamp_ns =
-        live_ ? monotonic_now_ns()
-              : static_cast<int64_t>(i) * (frame_duration_ns_ ? frame_duration_ns_ : 33333333);
+        static_cast<int64_t>(i) * (frame_duration_ns_ ? frame_duration_ns_ : 33333333);
   } else {
     frame->timestamp_ns = *cf->timestamp_ns;
   }

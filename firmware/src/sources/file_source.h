@@ -2,8 +2,12 @@
 //
 // file: frames in order; with loop = false (and always with --once) next()
 // returns kEnd after the last frame. fps > 0 paces frames in real time.
-// sim: the same with real-time pacing at fps and looping, timestamps taken
-// from the module clock at hand-out (as a camera would). A camera's frames
+// sim: the same with real-time pacing at fps and looping, timestamped on the
+// module clock when each frame is due (unpaced: at hand-out), as a camera
+// stamps its frames. Like a sensor, a paced sim source streams on whether or
+// not its frames are taken: once the daemon is more than drop_after_frames
+// periods behind, the frames it missed are lost (a gap in the sequence,
+// counted in dropped()) and it goes on with the frame due now. A camera's frames
 // arrive by DMA at no CPU cost, so the sim source decodes its folder ahead, in
 // start(), up to preload_bytes of decoded frames (default_sim_preload_bytes());
 // frames past that budget are decoded at hand-out, as the file source does.
@@ -11,7 +15,9 @@
 // call moves on to the following frame.
 #pragma once
 
+#include <algorithm>
 #include <cstddef>
+#include <cstdint>
 #include <memory>
 #include <vector>
 
@@ -30,6 +36,10 @@ class FileSource : public FrameSource {
   // source, 0 for a file source); takes effect at the next start().
   void set_preload_bytes(std::size_t bytes) { preload_bytes_ = bytes; }
   std::size_t preloaded_frames() const { return ahead_.size(); }
+  // Paced sim source: how many frame periods the daemon may fall behind (the
+  // camera's buffer queue) before frames are lost; 0 never loses any.
+  void set_drop_after_frames(int frames) { drop_after_frames_ = std::max(frames, 0); }
+  uint64_t dropped() const { return dropped_; }
   std::string name() const override;
   void start() override;
   void stop() override {}
@@ -49,7 +59,9 @@ class FileSource : public FrameSource {
   std::size_t preload_bytes_;
   std::unique_ptr<CaptureFolder> folder_;
   std::vector<Decoded> ahead_;  // frames 0 .. ahead_.size() - 1, decoded at start()
-  std::size_t index_ = 0;
+  uint64_t position_ = 0;       // frames of the stream passed (handed out or lost), all laps
+  uint64_t dropped_ = 0;
+  int drop_after_frames_ = 0;
   CapturedFrame current_;
   int64_t next_due_ns_ = 0;
   int64_t frame_duration_ns_ = 0;

@@ -30,6 +30,9 @@ class SourceError : public std::runtime_error {
 struct SourceFrame {
   ImageView image;
   int64_t timestamp_ns = 0;
+  // The source's frame counter (a sensor's frame sequence, a capture stream's
+  // position): a gap is frames the source had but nobody took in time.
+  uint32_t sequence = 0;
   uint32_t exposure_us = 0;
   uint32_t row_time_ns = 0;
   Surface surface;   // from the capture folder; empty for a camera

@@ -200,7 +200,8 @@ class LibcameraSource : public FrameSource {
     frame->exposure_us = static_cast<uint32_t>(md.get(controls::ExposureTime).value_or(0));
     frame->row_time_ns = 0;
     frame->surface = Surface{};
-    frame->name = std::to_string(buffer->metadata().sequence);
+    frame->sequence = buffer->metadata().sequence;
+    frame->name = std::to_string(frame->sequence);
     return NextStatus::kFrame;
   }
 

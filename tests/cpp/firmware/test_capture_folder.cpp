@@ -1,7 +1,10 @@
 // Capture-folder reader: 8- and 16-bit frames, side files, and clear errors.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <filesystem>
+#include <thread>
+#include <vector>
 
 #include "png_io.h"
 #include "sources/capture_folder.h"
@@ -104,6 +107,43 @@ TEST(FileSource, SimDecodesAheadWithinItsBudget) {
   FileSource file(d2.path(), 0, false, false);
   file.start();
   EXPECT_EQ(file.preloaded_frames(), 0u);
+}
+
+// A paced sim source streams on like a sensor: a daemon more than
+// drop_after_frames periods late loses the frames it missed (a sequence gap,
+// timestamps still on the frame grid); a file replay keeps every frame.
+TEST(FileSource, PacedSimLosesTheFramesALateDaemonMisses) {
+  TempDir d;
+  make_folder(d, 5);
+  constexpr double kFps = 50.0;  // 20 ms per frame
+  const int64_t period_ns = 20'000'000;
+  FileSource sim(d.path(), kFps, true, true);
+  sim.set_drop_after_frames(2);
+  sim.start();
+  std::string err;
+  SourceFrame a, b, c;
+  ASSERT_EQ(sim.next(&a, 0, &err), NextStatus::kFrame) << err;
+  ASSERT_EQ(sim.next(&b, 0, &err), NextStatus::kFrame) << err;
+  EXPECT_EQ(a.sequence, 0u);
+  EXPECT_EQ(b.sequence, 1u);
+  EXPECT_EQ(b.timestamp_ns - a.timestamp_ns, period_ns);        // stamped when due
+  std::this_thread::sleep_for(std::chrono::milliseconds(400));  // 20 periods late
+  ASSERT_EQ(sim.next(&c, 0, &err), NextStatus::kFrame) << err;
+  const uint32_t gap = c.sequence - b.sequence - 1;
+  EXPECT_GE(gap, 20u - 2u - 1u);
+  EXPECT_EQ(sim.dropped(), gap);
+  EXPECT_EQ(c.timestamp_ns - a.timestamp_ns, int64_t{c.sequence} * period_ns);
+  // The stream loops over the 5 frames: the sequence names the frame it shows.
+  EXPECT_EQ(c.image.at(5, 5), 10u + c.sequence % 5);
+
+  FileSource file(d.path(), kFps, false, false);
+  file.start();
+  std::vector<uint32_t> seq;
+  for (SourceFrame f; file.next(&f, 0, &err) == NextStatus::kFrame;) {
+    seq.push_back(f.sequence);
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_EQ(seq, (std::vector<uint32_t>{0, 1, 2, 3, 4}));
 }
 
 TEST(CaptureFolder, FolderLevelErrorsAreClear) {
