@@ -207,7 +207,8 @@ class PairTrack:
     true: list = field(default_factory=list)  # (3,) true projector position, nan if none
     est_R: list = field(default_factory=list)  # (3, 3) estimated projector rotation, nan if none
     true_R: list = field(default_factory=list)  # (3, 3) true projector rotation, nan if none
-    latency_s: list = field(default_factory=list)
+    # Per frame, like arrivals; latency_s and link_s are nan before the module's clock sync.
+    latency_s: list = field(default_factory=list)  # exposure timestamp to pose on the host
     host_s: list = field(default_factory=list)  # decode-to-pose time on the host
     link_s: list = field(default_factory=list)  # exposure timestamp to datagram received
     arrivals: list = field(default_factory=list)  # host monotonic s of each frame
@@ -751,6 +752,9 @@ class Demo:
                         exp_host = self.host.to_host_ns(mid, fr.exposure_start_ns)
                         pr.latency_s.append((t_pose - exp_host) * 1e-9)
                         pr.link_s.append((t_rx - exp_host) * 1e-9)
+                    else:
+                        pr.latency_s.append(math.nan)
+                        pr.link_s.append(math.nan)
                     ok = est is not None and est.ok and tr is not None
                     pr.true.append(tr.t if tr is not None else NAN3)
                     pr.true_R.append(tr.R if tr is not None else NAN33)
@@ -804,7 +808,8 @@ class Demo:
             recent, recent_a = (e[np.isfinite(e)] for e in pr.errors(last=15))
             arr = pr.arrivals[-31:]
             fps = (len(arr) - 1) / (arr[-1] - arr[0]) if len(arr) > 1 and arr[-1] > arr[0] else 0.0
-            lat = np.median(pr.latency_s[-30:]) * 1e3 if pr.latency_s else math.nan
+            recent_lat = [x for x in pr.latency_s[-30:] if math.isfinite(x)]
+            lat = np.median(recent_lat) * 1e3 if recent_lat else math.nan
             ang = np.degrees(np.mean(recent_a)) if len(recent_a) else math.nan
             lines.append(
                 f"  {device_name(m)} {device_name(p)}  {pos:>28s}   "
@@ -825,7 +830,7 @@ def summarize(result: dict, n: int) -> tuple[list[str], dict, dict | None]:
         "  module  sees     frames  6-DOF   pos err cm (mean/median)"
         "  ang err deg (mean/median)  FPS"
     )
-    all_pos, all_ang, all_lat = [], [], []
+    all_pos, all_ang = [], []
     stats = {}
     for (m, p), pr in sorted(pairs.items()):
         pe, ae = pr.errors()
@@ -840,7 +845,6 @@ def summarize(result: dict, n: int) -> tuple[list[str], dict, dict | None]:
         )
         all_pos.extend(pe[ok])
         all_ang.extend(ae[ok])
-        all_lat.extend(pr.latency_s)
         stats[f"{device_name(m)}->{device_name(p)}"] = {
             "frames": int(len(pe)),
             "estimated": float(share),
@@ -848,9 +852,21 @@ def summarize(result: dict, n: int) -> tuple[list[str], dict, dict | None]:
             "ang_deg_mean": float(np.degrees(np.mean(ae[ok]))) if ok.any() else None,
             "fps": fps,
         }
-    lat = np.array(all_lat) * 1e3
-    link = np.array([x for pr in pairs.values() for x in pr.link_s]) * 1e3
-    host = np.array([x for pr in pairs.values() for x in pr.host_s]) * 1e3
+
+    def per_frame(name: str, window: tuple[float, float] | None = None) -> np.ndarray:
+        """One per-frame list of every pair, ms, synced frames only (within window)."""
+        out = []
+        for pr in pairs.values():
+            x = np.array(getattr(pr, name)) * 1e3
+            if window is not None:
+                t = np.array(pr.arrivals)
+                x = x[(t >= window[0]) & (t <= window[1])]
+            out.append(x[np.isfinite(x)])
+        return np.concatenate(out) if out else np.zeros(0)
+
+    lat, link, host = per_frame("latency_s"), per_frame("link_s"), per_frame("host_s")
+    window = streaming_window(pairs.values())
+    steady_lat = per_frame("latency_s", window) if window else np.zeros(0)
     lines.append(
         f"  all peers: position error {_m(np.array(all_pos) * 100)} cm, angular error "
         f"{_m(np.degrees(np.array(all_ang)))} deg"
@@ -871,6 +887,12 @@ def summarize(result: dict, n: int) -> tuple[list[str], dict, dict | None]:
             f"    of which module (detect, lift, encode, send) + loopback: median "
             f"{np.median(link):.2f} ms; host (decode, track): median {np.median(host):.2f} ms"
         )
+    if len(steady_lat) and n > 2:  # with many modules, their start-up overlaps the run
+        lines.append(
+            f"    once all {n} modules stream ({window[1] - window[0]:.1f} s): median "
+            f"{np.median(steady_lat):.2f} ms, 95th percentile "
+            f"{np.percentile(steady_lat, 95):.2f} ms over {len(steady_lat)} frames"
+        )
     latency = (
         {
             "median": float(np.median(lat)),
@@ -878,11 +900,27 @@ def summarize(result: dict, n: int) -> tuple[list[str], dict, dict | None]:
             "n": len(lat),
             "module_and_link_median": float(np.median(link)) if len(link) else None,
             "host_median": float(np.median(host)) if len(host) else None,
+            "steady_median": float(np.median(steady_lat)) if len(steady_lat) else None,
+            "steady_p95": float(np.percentile(steady_lat, 95)) if len(steady_lat) else None,
         }
         if len(lat)
         else None
     )
     return lines, stats, latency
+
+
+def streaming_window(pairs) -> tuple[float, float] | None:
+    """Host monotonic s from the last module's first frame to the first module's last:
+    all modules stream (none still decoding its capture folder, none finished yet).
+    None when that span is empty."""
+    by_module: dict[int, list] = {}
+    for pr in pairs:
+        by_module.setdefault(pr.viewer, []).extend(pr.arrivals)
+    firsts = [min(a) for a in by_module.values() if a]
+    lasts = [max(a) for a in by_module.values() if a]
+    if not firsts or max(firsts) >= min(lasts):
+        return None
+    return max(firsts), min(lasts)
 
 
 def bench_figures(result: dict, n: int) -> dict:
@@ -891,14 +929,7 @@ def bench_figures(result: dict, n: int) -> dict:
     arrivals = [t for pr in pairs for t in pr.arrivals]
     span = max(arrivals) - min(arrivals) if len(arrivals) > 1 else math.nan
     per_peer = [len(pr.arrivals) / span for pr in pairs] if span > 0 else [0.0]
-    # Steady state: from the last module's first frame to the first module's last, so
-    # all modules stream (none still decoding its capture folder, none finished yet).
-    by_module: dict[int, list] = {}
-    for pr in pairs:
-        by_module.setdefault(pr.viewer, []).extend(pr.arrivals)
-    firsts = [min(a) for a in by_module.values() if a]
-    lasts = [max(a) for a in by_module.values() if a]
-    w0, w1 = (max(firsts), min(lasts)) if firsts else (math.nan, math.nan)
+    w0, w1 = streaming_window(pairs) or (math.nan, math.nan)
     window = w1 - w0 if w1 > w0 else math.nan
     in_window = sum(w0 <= t <= w1 for t in arrivals)
     peer_in_window = [sum(w0 <= t <= w1 for t in pr.arrivals) / window for pr in pairs]
@@ -1085,6 +1116,20 @@ def run(args) -> int:
         seen = "yes" if not missing else "NO, missing " + ", ".join(missing)
         print(f"  each module saw each peer: {seen}")
         bench = None
+        real_time = None
+        if not args.bench:
+            fps = [st["fps"] for st in stats.values()]
+            real_time = {
+                "rendered": res["total"],
+                "tracked": res["received"],
+                "lost": res["total"] - res["received"],
+                "peer_fps_min": min(fps, default=0.0),
+            }
+            print(
+                f"  real time: {real_time['tracked']} of {real_time['rendered']} dot frames "
+                f"tracked ({real_time['lost']} lost by modules running behind their camera), "
+                f"slowest peer {real_time['peer_fps_min']:.1f} of {SUPERFRAME_HZ:g} FPS"
+            )
         if args.bench:
             bench = bench_figures(res, args.devices)
             print(
@@ -1125,6 +1170,7 @@ def run(args) -> int:
             "pairs": stats,
             "latency_ms": latency,
             "bench": bench,
+            "real_time": real_time,
             "source": "simulator",
         }
         (out / "summary.json").write_text(json.dumps(summary, indent=1))

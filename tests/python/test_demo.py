@@ -126,6 +126,10 @@ def test_short_demo_end_to_end_leaves_nothing_running(tmp_path):
     for pair in ("phone-A->phone-B", "phone-B->phone-A"):
         assert summary["pairs"][pair]["frames"] > 0
     assert summary["latency_ms"] is None or summary["latency_ms"]["median"] > 0
+    rt = summary["real_time"]  # every rendered frame is either tracked or counted lost
+    assert rt["rendered"] == 2 * 45 and rt["tracked"] + rt["lost"] == rt["rendered"]
+    assert rt["tracked"] == sum(summary["pairs"][p]["frames"] for p in summary["pairs"])
+    assert "real time:" in r.stdout
     assert (out / "demo.png").read_bytes()[:4] == b"\x89PNG"
     # No patterntrackd left behind (the children were this test's grandchildren).
     ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
