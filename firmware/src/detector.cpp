@@ -17,6 +17,12 @@
 #define PT_PIXEL_LOOPS
 #define PT_INLINE
 #endif
+// Unrolls a pixel loop (after vectorisation): fewer loop-control instructions per pixel.
+#if defined(__GNUC__)
+#define PT_UNROLL _Pragma("GCC unroll 4")
+#else
+#define PT_UNROLL
+#endif
 
 namespace pt::fw {
 namespace {
@@ -137,13 +143,16 @@ PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
     uint16_t* __restrict out = row_u12_.data();
     const uint8_t* row = im.data + static_cast<std::size_t>(y) * im.stride_bytes;
     if (im.bit_depth == 8) {
+      PT_UNROLL
       for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(row[x] << 4);
     } else {
       const auto* r16 = reinterpret_cast<const uint16_t*>(row);
+      PT_UNROLL
       for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(r16[x] >> 4);
     }
     if (dark_on_) {
       const uint16_t* __restrict d = &dark_[static_cast<std::size_t>(y) * w];
+      PT_UNROLL
       for (int x = 0; x < w; ++x) {
         const int v = static_cast<int>(out[x]) - d[x] + kDarkPedestal;
         out[x] = static_cast<uint16_t>(std::clamp(v, 0, 4095));
@@ -174,12 +183,15 @@ PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
     };
     // Sums stay below 65536: binomial <= 4 * 4095, box <= 5 * 4095.
     if (mode == 3) {
+      PT_UNROLL
       for (int x = 1; x < w - 1; ++x) {
         out[x] = static_cast<uint16_t>(in[x - 1] + 2 * in[x] + in[x + 1]);
       }
     } else if (rs == 1) {
+      PT_UNROLL
       for (int x = 1; x < w - 1; ++x) out[x] = static_cast<uint16_t>(in[x - 1] + in[x] + in[x + 1]);
     } else {
+      PT_UNROLL
       for (int x = 2; x < w - 2; ++x) {
         out[x] = static_cast<uint16_t>(in[x - 2] + in[x - 1] + in[x] + in[x + 1] + in[x + 2]);
       }
@@ -193,6 +205,7 @@ PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
     if (mode == 0) {
       load_row(y);
       const uint16_t* __restrict in = row_u12_.data();
+      PT_UNROLL
       for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(in[x] << 4);
       return;
     }
@@ -203,15 +216,18 @@ PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
       rows[i + rs] = &hsum_[static_cast<std::size_t>(std::clamp(y + i, 0, h - 1) % ns) * w];
     }
     if (mode == 3) {  // weights total 16 already
+      PT_UNROLL
       for (int x = 0; x < w; ++x) {
         out[x] = static_cast<uint16_t>(rows[0][x] + 2 * rows[1][x] + rows[2][x]);
       }
     } else if (rs == 1) {  // total 9 -> 16
+      PT_UNROLL
       for (int x = 0; x < w; ++x) {
         const uint32_t acc = static_cast<uint32_t>(rows[0][x]) + rows[1][x] + rows[2][x];
         out[x] = static_cast<uint16_t>((acc * 16u + 4u) / 9u);
       }
     } else {  // total 25 -> 16
+      PT_UNROLL
       for (int x = 0; x < w; ++x) {
         const uint32_t acc =
             static_cast<uint32_t>(rows[0][x]) + rows[1][x] + rows[2][x] + rows[3][x] + rows[4][x];
@@ -250,11 +266,13 @@ PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
       span -= p;
       uint16_t* __restrict o = b;
       const uint16_t* __restrict q = a;
+      PT_UNROLL
       for (int i = 0; i < span; ++i) o[i] = ext(q[i], q[i + p]);
       std::swap(a, b);
     }
     const uint16_t* __restrict q = a;
     const uint16_t* __restrict q2 = a + (k - p_max);
+    PT_UNROLL
     for (int x = 0; x < w; ++x) {
       dst[x] = ext(ext(q[x], q[x + half]), ext(q2[x], q2[x + half]));
     }
@@ -276,10 +294,12 @@ PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
       const uint16_t* __restrict c1 = row_of(img, ring, y + std::min(i + 2, r));
       const uint16_t* __restrict e = row_of(img, ring, y);
       if (i == 1) {
+        PT_UNROLL
         for (int x = 0; x < w; ++x) {
           dst[x] = ext(ext(e[x], ext(a0[x], a1[x])), ext(ext(b0[x], b1[x]), ext(c0[x], c1[x])));
         }
       } else {
+        PT_UNROLL
         for (int x = 0; x < w; ++x) {
           dst[x] = ext(ext(dst[x], ext(a0[x], a1[x])), ext(ext(b0[x], b1[x]), ext(c0[x], c1[x])));
         }
@@ -338,6 +358,7 @@ constexpr int kClipChunk = 1 << 15;  // samples per 32-bit partial sum of the cl
 // Number of v[0..n) that are <= c.
 inline int count_le(const int32_t* __restrict v, int n, int32_t c) {
   int k = 0;
+  PT_UNROLL
   for (int i = 0; i < n; ++i) k += v[i] <= c;
   return k;
 }
@@ -377,6 +398,7 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
       const uint16_t* __restrict bk = &back_[static_cast<std::size_t>(y) * width_];
       int32_t* __restrict g = &samples_[static_cast<std::size_t>((y - y0) / 2)];
       const int o = y & 2;
+      PT_UNROLL
       for (int j = 0; j < gw; ++j) {
         g[static_cast<std::size_t>(j) * rows] = static_cast<int32_t>(sm[o + 4 * j]) - bk[o + 4 * j];
       }
@@ -412,6 +434,7 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
       int64_t s1 = 0;
       uint64_t s2 = 0;
       uint32_t differ = 0;
+      PT_UNROLL
       for (int k = 0; k < n; ++k) {
         const int32_t v = smp[k];
         const uint32_t uv = static_cast<uint32_t>(v);
@@ -475,6 +498,7 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
         for (int k0 = 0; k0 < f.n; k0 += kClipChunk) {
           int32_t a1 = 0, ac = 0;
           uint32_t a2_lo = 0, a2_hi = 0;
+          PT_UNROLL
           for (int k = k0; k < std::min(f.n, k0 + kClipChunk); ++k) {
             const int32_t v = smp[k];
             const int32_t in = (v >= clip_lo) & (v <= clip_hi);
@@ -519,6 +543,7 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
     for (std::size_t s = 0; s + 1 < col_span_.size(); ++s) {
       const int xa = col_span_[s], xb = col_span_[s + 1];
       const float a = row[col_i0_[xa]], b = row[col_i1_[xa]];
+      PT_UNROLL
       for (int x = xa; x < xb; ++x) {
         const float thr = a + cw[x] * (b - a);  // as along_x()
         q[x] = static_cast<int32_t>(std::clamp(std::floor(thr), -65535.0f, 65535.0f));
@@ -569,6 +594,7 @@ PT_PIXEL_LOOPS void Detector::label() {
       }
     }
     uint8_t* __restrict m = mask_.data();
+    PT_UNROLL
     for (int x = 0; x < w; ++x) {
       const auto d = static_cast<int16_t>((sm[x] >> 1) - (bk[x] >> 1));
       m[x] = static_cast<uint8_t>(d > pre[x]);
