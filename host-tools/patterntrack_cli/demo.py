@@ -697,6 +697,7 @@ class Demo:
         )
         scene_s = n_sf / SUPERFRAME_HZ  # one pass over the rendered frames
         streaming: dict[int, float] = {}  # module -> host monotonic s of its first frame
+        sequences: dict[int, list] = {m: [] for m in range(self.n)}  # (arrival s, sequence)
         start = time.monotonic()
         received = 0
         last_sync = 0.0
@@ -732,6 +733,7 @@ class Demo:
                     if lap and not bench:
                         continue
                     streaming.setdefault(m, t_rx * 1e-9)
+                    sequences[m].append((t_rx * 1e-9, fr.sequence))
                     c = caps[m][seq]
                     t_scene = c.time_s + lap * scene_s
                     peer = c.emitters[0]
@@ -780,6 +782,7 @@ class Demo:
         module_ms, host_ms = cpu.per_frame_ms(received)
         return {
             "pairs": pairs,
+            "sequences": sequences,
             "received": received,
             "total": total,
             "elapsed": time.monotonic() - start,
@@ -921,6 +924,16 @@ def streaming_window(pairs) -> tuple[float, float] | None:
     if not firsts or max(firsts) >= min(lasts):
         return None
     return max(firsts), min(lasts)
+
+
+def lost_in(sequences: dict[int, list], window: tuple[float, float]) -> int:
+    """Frames the modules lost (gaps in their sequence) between frames that
+    arrived within window (host monotonic s)."""
+    lost = 0
+    for arrivals in sequences.values():
+        seq = sorted(q for t, q in arrivals if window[0] <= t <= window[1])
+        lost += sum(b - a - 1 for a, b in zip(seq, seq[1:]) if b > a + 1)
+    return lost
 
 
 def bench_figures(result: dict, n: int) -> dict:
@@ -1119,16 +1132,24 @@ def run(args) -> int:
         real_time = None
         if not args.bench:
             fps = [st["fps"] for st in stats.values()]
+            window = streaming_window(res["pairs"].values())
             real_time = {
                 "rendered": res["total"],
                 "tracked": res["received"],
                 "lost": res["total"] - res["received"],
+                "lost_once_all_stream": lost_in(res["sequences"], window) if window else None,
                 "peer_fps_min": min(fps, default=0.0),
             }
+            steady = (
+                f", {real_time['lost_once_all_stream']} of them once all {args.devices} stream"
+                if window and args.devices > 2
+                else ""
+            )
             print(
                 f"  real time: {real_time['tracked']} of {real_time['rendered']} dot frames "
-                f"tracked ({real_time['lost']} lost by modules running behind their camera), "
-                f"slowest peer {real_time['peer_fps_min']:.1f} of {SUPERFRAME_HZ:g} FPS"
+                f"tracked ({real_time['lost']} lost by modules running behind their camera"
+                f"{steady}), slowest peer {real_time['peer_fps_min']:.1f} of "
+                f"{SUPERFRAME_HZ:g} FPS"
             )
         if args.bench:
             bench = bench_figures(res, args.devices)

@@ -105,6 +105,16 @@ def test_process_cpu_time_from_proc():
     assert demo.process_cpu_s(child.pid) is None  # reaped: gone
 
 
+def test_frames_lost_are_the_sequence_gaps_within_the_window():
+    seqs = {
+        0: [(1.0, 0), (1.1, 1), (1.2, 4), (1.3, 5), (2.5, 9)],  # 2 lost inside, 3 after
+        1: [(1.05, 7), (1.15, 8), (1.25, 10)],  # arrival order need not be sequence order
+    }
+    assert demo.lost_in(seqs, (1.0, 1.3)) == 2 + 1
+    assert demo.lost_in(seqs, (0.0, 3.0)) == 2 + 3 + 1
+    assert demo.lost_in(seqs, (5.0, 6.0)) == 0
+
+
 def test_bad_arguments_are_rejected(capsys):
     assert main(["demo", "--devices", "9"]) == 1
     assert "--devices" in capsys.readouterr().err
