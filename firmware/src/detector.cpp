@@ -594,18 +594,21 @@ PT_PIXEL_LOOPS void Detector::label() {
       }
     }
     uint8_t* __restrict m = mask_.data();
+    uint8_t row_any = 0;  // some pixel of the row passes the prefilter
     PT_UNROLL
     for (int x = 0; x < w; ++x) {
       const auto d = static_cast<int16_t>((sm[x] >> 1) - (bk[x] >> 1));
       m[x] = static_cast<uint8_t>(d > pre[x]);
+      row_any |= m[x];
     }
     // The exact mask (1 = set; S <= 65535, so B + thr needs only its lower
     // clamp) in the 8-pixel words the prefilter left not all clear: most of a
-    // frame is background, so 32 mask bytes at a time are skipped while they
-    // are all clear (the row is zero-padded). Set pixels lie in the listed
-    // words only, so runs are looked for there.
+    // frame is background, so a row the prefilter left all clear is skipped,
+    // and 32 mask bytes at a time while they are all clear (the row is
+    // zero-padded). Set pixels lie in the listed words only, so runs are
+    // looked for there.
     int n_words = 0;
-    for (int b0 = 0; b0 < w; b0 += 32) {
+    for (int b0 = 0; row_any && b0 < w; b0 += 32) {
       uint64_t word[4];
       std::memcpy(word, m + b0, sizeof(word));
       if ((word[0] | word[1] | word[2] | word[3]) == 0) continue;
