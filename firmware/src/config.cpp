@@ -124,7 +124,8 @@ DaemonConfig parse_config_text(const std::string& text, const std::string& origi
   }
   if (auto s = top.sub("sim")) {
     s->string("dir", &c.sim.dir);
-    s->number("fps", &c.sim.fps, 0.1, 1000);
+    s->number("fps", &c.sim.fps, 0, 1000);
+    s->boolean("start_with_schedule", &c.sim.start_with_schedule);
     s->done();
   }
   if (auto s = top.sub("detector")) {

@@ -43,7 +43,10 @@ struct FileSourceConfig {
 
 struct SimSourceConfig {
   std::string dir;  // capture folder written by `patterntrack simulate`
-  double fps = 30;  // real-time pacing
+  double fps = 30;  // real-time pacing; 0: as fast as the daemon takes frames
+  // Paced: stream from the superframe start of the host's first slot schedule
+  // (every module of a rig starting together) instead of at once.
+  bool start_with_schedule = false;
 };
 
 struct DaemonConfig {

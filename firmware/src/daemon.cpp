@@ -275,6 +275,10 @@ int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
   int exit_code = 0;
   DotFrame frame;
   frame.module_id = cfg.module_id;
+  // A paced sim source may wait for the host's slot schedule to start streaming.
+  bool awaiting_schedule =
+      sspec.kind == SourceSpec::Kind::kSim && cfg.sim.fps > 0 && cfg.sim.start_with_schedule;
+  if (awaiting_schedule) PT_INFO("waiting for the host's slot schedule to start streaming");
 
   while (!stop.load()) {
     // Host changes, applied between frames on this thread.
@@ -291,6 +295,10 @@ int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
       PT_INFO("slot schedule: slot " << ch.schedule->capture_slot << " of "
                                      << ch.schedule->slot_count << ", "
                                      << ch.schedule->slot_duration_ns << " ns");
+      if (awaiting_schedule) {
+        source->start_stream_at(ch.schedule->superframe_start_ns);
+        awaiting_schedule = false;
+      }
     }
     if (ch.config) {
       const wire::Config& c = *ch.config;
@@ -316,6 +324,17 @@ int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
       PT_INFO("config from host applied");
     }
 
+    if (awaiting_schedule) {
+      const int64_t now = monotonic_now_ns();
+      if (now - last_status >= 1'000'000'000LL) {  // a host that started late hears of us
+        last_status = now;
+        if (!link.send_message(cfg.module_id, device_info(source->camera(), cfg), &err)) {
+          PT_WARN(err);
+        }
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+      continue;
+    }
     SourceFrame f;
     err.clear();
     const NextStatus st = source->next(&f, cfg.camera.timeout_ms, &err);

@@ -55,6 +55,7 @@ DEVICE_ID_BASE = 0x5054_0000_0000_0100  # module ids of the demo's devices
 BENCH_MODULE_NICE = 10  # --bench: modules run below the host's priority
 NAN3 = np.full(3, np.nan)  # a missing position (shared, never written)
 NAN33 = np.full((3, 3), np.nan)  # a missing rotation
+STREAM_START_S = 0.3  # paced: the streams start this long after the last module is up
 BENCH_STEADY_S = 3.0  # --bench: seconds measured once every module streams
 DECODE_ALLOWANCE_S = 0.03  # CPU s per frame allowed for a module's decode-ahead
 
@@ -458,7 +459,9 @@ class Demo:
         self.nice = -10 if getattr(args, "priority", False) else 0
         self.schedules_sent = 0
 
-    def module_config(self, i: int, folder: Path, fps: float) -> Path:
+    def module_config(
+        self, i: int, folder: Path, fps: float, start_with_schedule: bool = False
+    ) -> Path:
         from . import modules
 
         key_file = self.work / f"{device_name(i)}.key"
@@ -468,8 +471,8 @@ class Demo:
             module_id=module_id(i),
             key_file=str(key_file),
             counter_file=str(self.work / f"{device_name(i)}.counter"),
-            # sim: live timestamps, paced (1000 FPS is the fastest pacing it takes)
-            sim={"dir": str(folder), "fps": fps if fps > 0 else 1000.0},
+            # sim: a camera stream at fps (0: as fast as the module takes frames)
+            sim={"dir": str(folder), "fps": fps, "start_with_schedule": start_with_schedule},
             file={"fps": fps, "loop": False},
             status_period_ms=1000,
         )
@@ -492,14 +495,16 @@ class Demo:
         live: bool,
         niceness: int = 0,
         once: bool = True,
+        start_together: bool = False,
     ):
         """niceness > 0 runs the modules at that lower priority (`nice`); once=False
-        loops a sim source over its frames until the module is stopped."""
+        loops a sim source over its frames until the module is stopped;
+        start_together: paced sim sources wait for the slot schedule (see greet)."""
         from . import modules
 
         procs = {}
         for i, folder in streams.items():
-            cfg = self.module_config(i, folder, fps[i])
+            cfg = self.module_config(i, folder, fps[i], start_with_schedule=start_together)
             source = f"sim:{folder}" if live else f"file:{folder}"
             argv = ["nice", "-n", str(niceness)] if niceness > 0 else []
             argv += [
@@ -515,16 +520,29 @@ class Demo:
             procs[i] = modules.spawn(argv, self.logs[i])
         return procs
 
-    def greet(self, schedule) -> None:
+    def greet(self, schedule, together: int = 0) -> bool:
         """Modules heard from for the first time get a time sync request and the
-        current schedule (slot-schedule message, signed with their pairing key)."""
+        current schedule (slot-schedule message, signed with their pairing key).
+        together > 0: the schedule waits until that many modules are heard, then goes
+        to all of them with one superframe start STREAM_START_S ahead; modules whose
+        sources start with the schedule then stream together, as the cameras of a rig
+        powered up at once would. True once the schedule has gone out."""
         new = [mid for mid in self.host.addr if mid not in self.greeted]
-        if not new:
-            return
-        self.greeted.update(new)
-        self.host.request_time_sync()
-        self.host.send_schedule(schedule, time.monotonic_ns(), only=new)
-        self.schedules_sent += len(new)
+        if new:
+            self.greeted.update(new)
+            self.host.request_time_sync()
+        if not together:
+            if new:
+                self.host.send_schedule(schedule, time.monotonic_ns(), only=new)
+                self.schedules_sent += len(new)
+            return True
+        if len(self.greeted) < together:
+            return False
+        if new:  # the last module just appeared
+            start = time.monotonic_ns() + round(STREAM_START_S * 1e9)
+            self.host.send_schedule(schedule, start)
+            self.schedules_sent += len(self.greeted)
+        return True
 
     def schedules_acked(self) -> int:
         """Slot-schedule messages the modules acknowledged as applied."""
@@ -692,8 +710,15 @@ class Demo:
         # Under --bench the modules loop over their frames (no --once): each decodes its
         # folder first, so they start streaming at different times, and the rate is
         # measured once all of them stream.
+        # Paced, each module waits (after decoding its folder) for the schedule, which
+        # goes out once all of them are up: their streams start together.
         procs = self.start_modules(
-            streams, fps, live=True, niceness=BENCH_MODULE_NICE if bench else 0, once=not bench
+            streams,
+            fps,
+            live=True,
+            niceness=BENCH_MODULE_NICE if bench else 0,
+            once=not bench,
+            start_together=not bench,
         )
         scene_s = n_sf / SUPERFRAME_HZ  # one pass over the rendered frames
         streaming: dict[int, float] = {}  # module -> host monotonic s of its first frame
@@ -717,7 +742,7 @@ class Demo:
                 if now - last_sync > (0.2 if now - start < 1 else 1.0):
                     self.host.request_time_sync()
                     last_sync = now
-                self.greet(schedule)
+                self.greet(schedule, together=0 if bench else self.n)
                 # Bench: the measured window opens when the last module starts streaming.
                 steady_since = (
                     max(streaming.values()) if bench and len(streaming) == self.n else None

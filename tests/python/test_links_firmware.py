@@ -45,8 +45,8 @@ def capture(tmp_path_factory):
     return binary, out
 
 
-def start(binary, capture_dir, link_spec, tmp_path, key=True):
-    cfg = {"module_id": MODULE}
+def start(binary, capture_dir, link_spec, tmp_path, key=True, sim=None):
+    cfg = {"module_id": MODULE} | ({"sim": sim} if sim else {})
     if key:
         (tmp_path / "key").write_text(KEY.hex())
         cfg |= {"key_file": str(tmp_path / "key"), "counter_file": str(tmp_path / "counter")}
@@ -99,6 +99,34 @@ def test_firmware_over_udp_frames_time_sync_and_auth(capture, tmp_path):
             assert AuthenticatedSender(link, MODULE, KEY).send(cfg, timeout=3).code == wire.Error.OK
             with pytest.raises(Exception, match="auth_bad_tag"):
                 AuthenticatedSender(link, MODULE, bytes(32)).send(cfg, timeout=3)
+        finally:
+            p.terminate()
+            p.communicate(timeout=10)
+
+
+def test_firmware_sim_streams_from_the_slot_schedules_superframe_start(capture, tmp_path):
+    binary, capture_dir = capture
+    with UdpLink("127.0.0.1", 0, paired={MODULE}) as link:
+        sim = {"fps": 30, "start_with_schedule": True}
+        p = start(binary, capture_dir, f"udp://127.0.0.1:{link.address[1]}", tmp_path, sim=sim)
+        try:
+            assert link.wait_for(lambda r: r.type == wire.MsgType.DEVICE_INFO, 10) is not None
+            # No schedule, no stream.
+            assert link.wait_for(lambda r: r.type == wire.MsgType.DOT_FRAME, 0.5) is None
+            sched = wire.SlotSchedule()
+            sched.slot_owner = [MODULE, 0]
+            sched.slot_duration_ns = 16_666_667
+            sched.capture_slot = 1
+            # Same CLOCK_MONOTONIC on both ends here: host time is module time.
+            sched.superframe_start_ns = time.monotonic_ns() + 300_000_000
+            ack = AuthenticatedSender(link, MODULE, KEY).send(sched, timeout=3)
+            assert ack.code == wire.Error.OK
+            first = link.wait_for(lambda r: r.type == wire.MsgType.DOT_FRAME, 5)
+            assert first is not None
+            # The first frame is due at the superframe start and stamped then.
+            assert first.payload.sequence == 0
+            assert first.payload.exposure_start_ns == sched.superframe_start_ns
+            assert first.host_rx_ns >= sched.superframe_start_ns
         finally:
             p.terminate()
             p.communicate(timeout=10)

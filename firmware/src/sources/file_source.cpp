@@ -150,4 +150,8 @@ NextStatus FileSource::next(SourceFrame* frame, int, std::string* error) {
 
 void FileSource::release(int64_t) {}
 
+void FileSource::start_stream_at(int64_t module_ns) {
+  if (frame_duration_ns_ > 0 && position_ == 0) next_due_ns_ = module_ns;
+}
+
 }  // namespace pt::fw

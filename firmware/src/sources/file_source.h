@@ -45,6 +45,7 @@ class FileSource : public FrameSource {
   void stop() override {}
   NextStatus next(SourceFrame* frame, int timeout_ms, std::string* error) override;
   void release(int64_t frame_duration_ns) override;
+  void start_stream_at(int64_t module_ns) override;
   const CameraModel& camera() const override;
 
  private:

@@ -64,6 +64,9 @@ class FrameSource {
     (void)analogue_gain;
   }
   virtual bool is_camera() const { return false; }
+  // A paced stream that has not handed out a frame yet: its first frame is due
+  // at this module-clock time (ns). Sources that are not paced ignore it.
+  virtual void start_stream_at(int64_t module_ns) { (void)module_ns; }
 };
 
 struct SourceSpec {

@@ -6,6 +6,7 @@
 #include <thread>
 #include <vector>
 
+#include "monotonic_clock.h"
 #include "png_io.h"
 #include "sources/capture_folder.h"
 #include "sources/file_source.h"
@@ -111,7 +112,8 @@ TEST(FileSource, SimDecodesAheadWithinItsBudget) {
 
 // A paced sim source streams on like a sensor: a daemon more than
 // drop_after_frames periods late loses the frames it missed (a sequence gap,
-// timestamps still on the frame grid); a file replay keeps every frame.
+// timestamps still on the frame grid); it can be told when to start; a file
+// replay keeps every frame.
 TEST(FileSource, PacedSimLosesTheFramesALateDaemonMisses) {
   TempDir d;
   make_folder(d, 5);
@@ -135,6 +137,19 @@ TEST(FileSource, PacedSimLosesTheFramesALateDaemonMisses) {
   EXPECT_EQ(c.timestamp_ns - a.timestamp_ns, int64_t{c.sequence} * period_ns);
   // The stream loops over the 5 frames: the sequence names the frame it shows.
   EXPECT_EQ(c.image.at(5, 5), 10u + c.sequence % 5);
+
+  // A stream told when to start hands out its first frame then, stamped then.
+  FileSource later(d.path(), kFps, true, true);
+  later.start();
+  const int64_t start_ns = monotonic_now_ns() + 100'000'000;
+  later.start_stream_at(start_ns);
+  SourceFrame first, second;
+  ASSERT_EQ(later.next(&first, 0, &err), NextStatus::kFrame) << err;
+  EXPECT_EQ(first.timestamp_ns, start_ns);
+  EXPECT_GE(monotonic_now_ns(), start_ns);
+  later.start_stream_at(start_ns + 1'000'000'000);  // streaming already: ignored
+  ASSERT_EQ(later.next(&second, 0, &err), NextStatus::kFrame) << err;
+  EXPECT_EQ(second.timestamp_ns, start_ns + period_ns);
 
   FileSource file(d.path(), kFps, false, false);
   file.start();
