@@ -446,6 +446,10 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
         differ |= uv ^ static_cast<uint32_t>(v0);
       }
       f.n = n;
+      f.lo = lo;
+      f.hi = hi;
+      f.s1 = s1;
+      f.s2 = s2;
       f.centre = static_cast<double>(s1) / n;
       f.sd = std::sqrt(std::max(0.0, static_cast<double>(s2) / n - f.centre * f.centre));
       // The median lies within one standard deviation of the mean (one more
@@ -491,11 +495,13 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
         const uint32_t* __restrict sq = &squares_[f.first];
         const int clip_lo = static_cast<int>(std::ceil(f.centre - 3.0 * f.sd));
         const int clip_hi = static_cast<int>(std::floor(f.centre + 3.0 * f.sd));
-        int64_t c1 = 0;
-        uint64_t c2 = 0;
-        int cnt = 0;
+        // No sample outside the clip range (most tiles): the sums are the tile's.
+        const bool all_in = f.lo >= clip_lo && f.hi <= clip_hi;
+        int64_t c1 = all_in ? f.s1 : 0;
+        uint64_t c2 = all_in ? f.s2 : 0;
+        int cnt = all_in ? f.n : 0;
         // In chunks whose sums fit 32-bit lanes: |v| and the 16-bit halves of v^2 are < 2^16.
-        for (int k0 = 0; k0 < f.n; k0 += kClipChunk) {
+        for (int k0 = 0; !all_in && k0 < f.n; k0 += kClipChunk) {
           int32_t a1 = 0, ac = 0;
           uint32_t a2_lo = 0, a2_hi = 0;
           PT_UNROLL

@@ -122,6 +122,9 @@ class Detector {
   struct TileFit {
     std::size_t first;  // index of its first sample in samples_ and squares_
     int n;              // samples
+    int32_t lo, hi;     // least and greatest sample
+    int64_t s1;         // sum of the samples
+    uint64_t s2;        // sum of their squares
     int32_t v0;         // the first; all are v0 + 2^step k for integers k
     int step;
     int32_t below, at;  // median bracket in k: count(<= below) <= n / 2 < count(<= at)
