@@ -134,8 +134,9 @@ PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
   // y - R; B row y - 2R. Only S and B are whole images.
   const int w = width_, h = height_;
   const std::size_t n = static_cast<std::size_t>(w) * h;
-  smooth_.resize(n);
-  back_.resize(n);
+  // 8 samples of padding: label() reads whole words of 8 pixels.
+  smooth_.resize(n + 8);
+  back_.resize(n + 8);
   row_u12_.resize(static_cast<std::size_t>(w));
 
   // Input row y in u12 (minus dark + pedestal), into row_u12_.
@@ -540,7 +541,7 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
   }
   // The threshold interpolated along x once per tile row, rounded down (label()
   // interpolates between tile rows); background and noise only where blobs are.
-  thr_q_.resize(static_cast<std::size_t>(gy_) * width_);
+  thr_q_.resize(static_cast<std::size_t>(gy_) * width_ + 8);  // padded as S and B
   const float* __restrict cw = col_w_.data();
   for (int ty = 0; ty < gy_; ++ty) {
     const float* row = &tile_thr_[static_cast<std::size_t>(ty) * gx_];
@@ -620,14 +621,19 @@ PT_PIXEL_LOOPS void Detector::label() {
       if ((word[0] | word[1] | word[2] | word[3]) == 0) continue;
       for (int k = 0; k < 4; ++k) {
         if (word[k] == 0) continue;
+        // A whole word (S, B and the thresholds are padded), cleared past the row's end.
         const int x0 = b0 + 8 * k;
-        uint8_t any = 0;
-        for (int x = x0; x < std::min(x0 + 8, w); ++x) {
+        uint8_t exact[8];
+        for (int i = 0; i < 8; ++i) {
+          const int x = x0 + i;
           const int thr = qa[x] + (((qb[x] - qa[x]) * wq) >> 8);
-          m[x] = static_cast<uint8_t>(static_cast<int>(sm[x]) > std::max(bk[x] + thr, 0));
-          any |= m[x];
+          exact[i] = static_cast<uint8_t>(static_cast<int>(sm[x]) > std::max(bk[x] + thr, 0));
         }
-        if (any) words_[n_words++] = x0;
+        if (x0 + 8 > w) std::fill(exact + (w - x0), exact + 8, uint8_t{0});
+        std::memcpy(m + x0, exact, sizeof(exact));
+        uint64_t set;
+        std::memcpy(&set, exact, sizeof(set));
+        if (set) words_[n_words++] = x0;
       }
     }
     const int begin = static_cast<int>(runs_.size());
