@@ -320,35 +320,56 @@ PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
     }
   }
 
-  // Box mean of side 2b + 1 over the opening (rows, then columns; borders replicate).
+  if (params_.background_smooth > 0) smooth_background();
+}
+
+// Box mean of side 2b + 1 over the opening (rows, then columns; borders
+// replicate) by running sums, each mean rounded as (sum + n2 / 2) / n2 in
+// integers. That quotient is taken as (sum + n2 / 2 + 0.5) / n2 in double
+// (vectorised): exact, as that value lies at least 0.5 / n2 from an integer
+// and its rounding error is below 2^-36 (sums < 2^21).
+PT_PIXEL_LOOPS void Detector::smooth_background() {
+  const int w = width_;
+  const std::size_t n = static_cast<std::size_t>(w) * height_;
   const int b = params_.background_smooth;
-  if (b == 0) return;
   tmp_.resize(n);
+  box_.resize(static_cast<std::size_t>(w + 2 * b + 1));
   const uint32_t n2 = static_cast<uint32_t>(2 * b + 1);
+  const double inv = 1.0 / n2, half = n2 / 2 + 0.5;
+  auto mean = [&](uint32_t sum) PT_INLINE {
+    return static_cast<uint16_t>(static_cast<int32_t>((static_cast<int32_t>(sum) + half) * inv));
+  };
+  uint32_t* __restrict box = box_.data();
   for (int y = 0; y < height_; ++y) {
     const uint16_t* __restrict src = &back_[static_cast<std::size_t>(y) * w];
     uint16_t* __restrict dst = &tmp_[static_cast<std::size_t>(y) * w];
-    for (int x = 0; x < w; ++x) {
-      uint32_t acc = 0;
-      if (x >= b && x < w - b) {
-        for (int i = -b; i <= b; ++i) acc += src[x + i];
-      } else {
-        for (int i = -b; i <= b; ++i) acc += src[std::clamp(x + i, 0, w - 1)];
-      }
-      dst[x] = static_cast<uint16_t>((acc + n2 / 2) / n2);
-    }
+    // Prefix sums of the row padded by b replicated samples each side.
+    uint32_t acc = 0;
+    box[0] = 0;
+    for (int i = 1; i <= b; ++i) box[i] = acc += src[0];
+    for (int x = 0; x < w; ++x) box[b + 1 + x] = acc += src[x];
+    for (int i = b + 1 + w; i <= w + 2 * b; ++i) box[i] = acc += src[w - 1];
+    PT_UNROLL
+    for (int x = 0; x < w; ++x) dst[x] = mean(box[x + 2 * b + 1] - box[x]);
+  }
+  // Column sums over rows y - b .. y + b, moved down one row at a time.
+  std::fill(box, box + w, 0u);
+  for (int i = -b; i <= b; ++i) {
+    const uint16_t* __restrict src =
+        &tmp_[static_cast<std::size_t>(std::clamp(i, 0, height_ - 1)) * w];
+    PT_UNROLL
+    for (int x = 0; x < w; ++x) box[x] += src[x];
   }
   for (int y = 0; y < height_; ++y) {
     uint16_t* __restrict dst = &back_[static_cast<std::size_t>(y) * w];
-    const uint16_t* rows[31];
-    for (int i = -b; i <= b; ++i) {
-      rows[i + b] = &tmp_[static_cast<std::size_t>(std::clamp(y + i, 0, height_ - 1)) * w];
-    }
-    for (int x = 0; x < w; ++x) {
-      uint32_t acc = 0;
-      for (int i = 0; i < static_cast<int>(n2); ++i) acc += rows[i][x];
-      dst[x] = static_cast<uint16_t>((acc + n2 / 2) / n2);
-    }
+    PT_UNROLL
+    for (int x = 0; x < w; ++x) dst[x] = mean(box[x]);
+    if (y + 1 == height_) break;
+    const uint16_t* __restrict add =
+        &tmp_[static_cast<std::size_t>(std::min(y + b + 1, height_ - 1)) * w];
+    const uint16_t* __restrict sub = &tmp_[static_cast<std::size_t>(std::max(y - b, 0)) * w];
+    PT_UNROLL
+    for (int x = 0; x < w; ++x) box[x] += static_cast<uint32_t>(add[x]) - sub[x];
   }
 }
 

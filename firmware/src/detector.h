@@ -80,6 +80,8 @@ class Detector {
   };
   // Fills S (smooth_) and B (back_) from the input, minus the dark frame when dark_on_.
   void filter(const ImageView& image);
+  // Replaces B by its box mean of side 2 background_smooth + 1.
+  void smooth_background();
   // Working value of input pixel (x, y) whose raw value is `raw`: u12, minus
   // dark (+ pedestal) when dark_on_.
   int u12_at(uint32_t raw, int bit_depth, int x, int y) const;
@@ -105,6 +107,7 @@ class Detector {
   std::vector<uint16_t> ext_a_, ext_b_, ext_c_;  // padded rows of the opening's row pass
   std::vector<uint16_t> opened_;                 // ring of 2R + 1 rows, eroded and row-dilated
   std::vector<uint16_t> tmp_;                    // background_smooth scratch (whole image)
+  std::vector<uint32_t> box_;                    // its running sums (one padded row)
   std::vector<uint8_t> mask_;  // one row of the threshold mask, 32 zero bytes of padding
   std::vector<int> words_;     // first pixels of its 8-pixel words that have set pixels
   // Tile grid: per-tile background offset, threshold and noise, interpolation weights.
