@@ -18,6 +18,9 @@ Lifter::Lifter(const CameraModel& camera, const LifterParams& params)
   if (!(params_.edge_tolerance_m > 0) || !(params_.edge_tolerance_rel >= 0)) {
     throw std::invalid_argument("lifter: edge tolerances must be positive");
   }
+  // Depth registered to the IR frame (the capture-folder contract) is the usual
+  // grid: its rays are ready before the first frame, not built during it.
+  rays_.prepare(camera_, camera_.width(), camera_.height());
 }
 
 bool Lifter::lift_plane(const Eigen::Vector3d& ray, const Plane& plane, Eigen::Vector3d* p) const {

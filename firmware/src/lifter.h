@@ -69,7 +69,7 @@ class Lifter {
 
   CameraModel camera_;
   LifterParams params_;
-  DepthRays rays_;  // of the current depth grid
+  DepthRays rays_;  // of the current depth grid (built for the IR frame's own size at first)
   // Per-dot scratch, kept to save allocations: window points (IR camera frame,
   // metres), their depths, and the points on the dot's side of an edge.
   std::vector<Eigen::Vector3d> window_, side_;

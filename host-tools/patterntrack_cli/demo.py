@@ -55,6 +55,7 @@ DEVICE_ID_BASE = 0x5054_0000_0000_0100  # module ids of the demo's devices
 BENCH_MODULE_NICE = 10  # --bench: modules run below the host's priority
 NAN3 = np.full(3, np.nan)  # a missing position (shared, never written)
 NAN33 = np.full((3, 3), np.nan)  # a missing rotation
+CAMERA_QUEUE_S = 0.075  # paced modules: seconds of frames their camera queue holds
 STREAM_START_S = 0.3  # paced: the streams start this long after the last module is up
 BENCH_STEADY_S = 3.0  # --bench: seconds measured once every module streams
 DECODE_ALLOWANCE_S = 0.03  # CPU s per frame allowed for a module's decode-ahead
@@ -473,6 +474,9 @@ class Demo:
             counter_file=str(self.work / f"{device_name(i)}.counter"),
             # sim: a camera stream at fps (0: as fast as the module takes frames)
             sim={"dir": str(folder), "fps": fps, "start_with_schedule": start_with_schedule},
+            # The camera's frame queue: CAMERA_QUEUE_S of frames at this rate (a module
+            # further behind loses frames), within what the firmware allows.
+            camera={"buffers": min(16, max(4, math.ceil(fps * CAMERA_QUEUE_S)))},
             file={"fps": fps, "loop": False},
             status_period_ms=1000,
         )
