@@ -233,7 +233,13 @@ int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
   Link link(lspec, cfg.link, std::move(encoder));
   link.start([&](const uint8_t* m, std::size_t n, int64_t rx) { host.on_message(link, m, n, rx); });
   PT_INFO("link " << link.name() << ", module id " << std::hex << cfg.module_id << std::dec);
-  if (!link.send_message(cfg.module_id, device_info(source->camera(), cfg), &err)) PT_WARN(err);
+  // DeviceInfo: at start, then now and then for a host that connected late.
+  auto announce = [&] {
+    if (!link.send_message(cfg.module_id, device_info(source->camera(), cfg), &err)) {
+      PT_WARN(err);
+    }
+  };
+  announce();
 
   // Slot clock.
   const int64_t exposure_ns = static_cast<int64_t>(cfg.camera.exposure_us) * 1000;
@@ -326,11 +332,9 @@ int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
 
     if (awaiting_schedule) {
       const int64_t now = monotonic_now_ns();
-      if (now - last_status >= 1'000'000'000LL) {  // a host that started late hears of us
+      if (now - last_status >= 1'000'000'000LL) {  // no status before streaming: announce
         last_status = now;
-        if (!link.send_message(cfg.module_id, device_info(source->camera(), cfg), &err)) {
-          PT_WARN(err);
-        }
+        announce();
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(2));
       continue;
@@ -413,11 +417,7 @@ int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
       if (host.time_synced_recently(now)) s.flags |= wire::kStatusTimeSynced;
       if (!source_ok) s.flags |= wire::kStatusCameraError;
       if (!link.send_message(cfg.module_id, s, &err)) PT_WARN(err);
-      // DeviceInfo again now and then, for a host that connected late.
-      if (++status_count % 10 == 0 &&
-          !link.send_message(cfg.module_id, device_info(source->camera(), cfg), &err)) {
-        PT_WARN(err);
-      }
+      if (++status_count % 10 == 0) announce();
     }
     if (opt.once && source->is_camera()) break;
   }

@@ -524,29 +524,25 @@ class Demo:
             procs[i] = modules.spawn(argv, self.logs[i])
         return procs
 
-    def greet(self, schedule, together: int = 0) -> bool:
+    def greet(self, schedule, together: int = 0) -> None:
         """Modules heard from for the first time get a time sync request and the
         current schedule (slot-schedule message, signed with their pairing key).
         together > 0: the schedule waits until that many modules are heard, then goes
         to all of them with one superframe start STREAM_START_S ahead; modules whose
         sources start with the schedule then stream together, as the cameras of a rig
-        powered up at once would. True once the schedule has gone out."""
+        powered up at once would."""
         new = [mid for mid in self.host.addr if mid not in self.greeted]
-        if new:
-            self.greeted.update(new)
-            self.host.request_time_sync()
+        if not new:
+            return
+        self.greeted.update(new)
+        self.host.request_time_sync()
         if not together:
-            if new:
-                self.host.send_schedule(schedule, time.monotonic_ns(), only=new)
-                self.schedules_sent += len(new)
-            return True
-        if len(self.greeted) < together:
-            return False
-        if new:  # the last module just appeared
+            self.host.send_schedule(schedule, time.monotonic_ns(), only=new)
+            self.schedules_sent += len(new)
+        elif len(self.greeted) >= together:  # the last module just appeared
             start = time.monotonic_ns() + round(STREAM_START_S * 1e9)
             self.host.send_schedule(schedule, start)
             self.schedules_sent += len(self.greeted)
-        return True
 
     def schedules_acked(self) -> int:
         """Slot-schedule messages the modules acknowledged as applied."""
@@ -725,8 +721,8 @@ class Demo:
             start_together=not bench,
         )
         scene_s = n_sf / SUPERFRAME_HZ  # one pass over the rendered frames
-        streaming: dict[int, float] = {}  # module -> host monotonic s of its first frame
-        sequences: dict[int, list] = {m: [] for m in range(self.n)}  # (arrival s, sequence)
+        # Per module, every frame taken: (host monotonic s of arrival, sequence).
+        sequences: dict[int, list] = {m: [] for m in range(self.n)}
         start = time.monotonic()
         received = 0
         last_sync = 0.0
@@ -749,7 +745,9 @@ class Demo:
                 self.greet(schedule, together=0 if bench else self.n)
                 # Bench: the measured window opens when the last module starts streaming.
                 steady_since = (
-                    max(streaming.values()) if bench and len(streaming) == self.n else None
+                    max(q[0][0] for q in sequences.values())
+                    if bench and all(sequences.values())
+                    else None
                 )
                 if steady_since is not None and now - steady_since >= BENCH_STEADY_S:
                     break
@@ -761,7 +759,6 @@ class Demo:
                     lap, seq = divmod(fr.sequence, len(caps[m]))
                     if lap and not bench:
                         continue
-                    streaming.setdefault(m, t_rx * 1e-9)
                     sequences[m].append((t_rx * 1e-9, fr.sequence))
                     c = caps[m][seq]
                     t_scene = c.time_s + lap * scene_s
@@ -897,7 +894,7 @@ def summarize(result: dict, n: int) -> tuple[list[str], dict, dict | None]:
         return np.concatenate(out) if out else np.zeros(0)
 
     lat, link, host = per_frame("latency_s"), per_frame("link_s"), per_frame("host_s")
-    window = streaming_window(pairs.values())
+    window = streaming_window(result["sequences"])
     steady_lat = per_frame("latency_s", window) if window else np.zeros(0)
     lines.append(
         f"  all peers: position error {_m(np.array(all_pos) * 100)} cm, angular error "
@@ -941,18 +938,16 @@ def summarize(result: dict, n: int) -> tuple[list[str], dict, dict | None]:
     return lines, stats, latency
 
 
-def streaming_window(pairs) -> tuple[float, float] | None:
-    """Host monotonic s from the last module's first frame to the first module's last:
-    all modules stream (none still decoding its capture folder, none finished yet).
-    None when that span is empty."""
-    by_module: dict[int, list] = {}
-    for pr in pairs:
-        by_module.setdefault(pr.viewer, []).extend(pr.arrivals)
-    firsts = [min(a) for a in by_module.values() if a]
-    lasts = [max(a) for a in by_module.values() if a]
-    if not firsts or max(firsts) >= min(lasts):
+def streaming_window(sequences: dict[int, list]) -> tuple[float, float] | None:
+    """Host monotonic s from the last module's first frame to the first module's last
+    (sequences: per module, (arrival s, sequence) in arrival order): all modules stream
+    (none still decoding its capture folder, none finished yet). None when that span
+    is empty."""
+    taken = [q for q in sequences.values() if q]
+    if not taken:
         return None
-    return max(firsts), min(lasts)
+    first, last = max(q[0][0] for q in taken), min(q[-1][0] for q in taken)
+    return (first, last) if first < last else None
 
 
 def lost_in(sequences: dict[int, list], window: tuple[float, float]) -> int:
@@ -971,7 +966,7 @@ def bench_figures(result: dict, n: int) -> dict:
     arrivals = [t for pr in pairs for t in pr.arrivals]
     span = max(arrivals) - min(arrivals) if len(arrivals) > 1 else math.nan
     per_peer = [len(pr.arrivals) / span for pr in pairs] if span > 0 else [0.0]
-    w0, w1 = streaming_window(pairs) or (math.nan, math.nan)
+    w0, w1 = streaming_window(result["sequences"]) or (math.nan, math.nan)
     window = w1 - w0 if w1 > w0 else math.nan
     in_window = sum(w0 <= t <= w1 for t in arrivals)
     peer_in_window = [sum(w0 <= t <= w1 for t in pr.arrivals) / window for pr in pairs]
@@ -1161,7 +1156,7 @@ def run(args) -> int:
         real_time = None
         if not args.bench:
             fps = [st["fps"] for st in stats.values()]
-            window = streaming_window(res["pairs"].values())
+            window = streaming_window(res["sequences"])
             real_time = {
                 "rendered": res["total"],
                 "tracked": res["received"],

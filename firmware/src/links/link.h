@@ -6,11 +6,12 @@
 // drops the oldest when full (counted in stats().dropped). On a transport
 // whose writes never block (UDP) a one-unit message meeting an empty queue is
 // written at once on the caller's thread, which saves waking the I/O thread
-// for every frame. One I/O thread writes queued messages, reads host -> module bytes and, on any
-// transport error, closes and reopens the transport every reconnect_ms until it is back (counted in
-// stats().reconnects). Received bytes are put back into whole wire messages (stream: Deframer; HID:
-// report reassembly; UDP: one datagram) and handed to the message handler on the I/O thread
-// together with the module clock (CLOCK_MONOTONIC, ns) at reception.
+// for every frame. One I/O thread writes queued messages, reads host -> module
+// bytes and, on any transport error, closes and reopens the transport every
+// reconnect_ms until it is back (counted in stats().reconnects). Received bytes
+// are put back into whole wire messages (stream: Deframer; HID: report
+// reassembly; UDP: one datagram) and handed to the message handler on the I/O
+// thread together with the module clock (CLOCK_MONOTONIC, ns) at reception.
 #pragma once
 
 #include <atomic>

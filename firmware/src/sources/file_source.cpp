@@ -99,7 +99,10 @@ NextStatus FileSource::next(SourceFrame* frame, int, std::string* error) {
     sleep_until_ns(next_due_ns_);
     const int64_t now = monotonic_now_ns();
     const int64_t behind = (now - next_due_ns_) / frame_duration_ns_;  // whole periods
-    if (live_ && drop_after_frames_ > 0 && behind > drop_after_frames_) {
+    const bool loses_frames = live_ && drop_after_frames_ > 0;         // a sensor's stream
+    if (!loses_frames) {
+      if (behind > 1) next_due_ns_ = now;  // fell behind, losing nothing: resync
+    } else if (behind > drop_after_frames_) {
       uint64_t lost = static_cast<uint64_t>(behind);
       if (!loop_) lost = std::min(lost, size - 1 - position_);
       if (dropped_ == 0 && lost > 0) {
@@ -109,8 +112,6 @@ NextStatus FileSource::next(SourceFrame* frame, int, std::string* error) {
       position_ += lost;
       dropped_ += lost;
       next_due_ns_ += static_cast<int64_t>(lost) * frame_duration_ns_;
-    } else if (behind > 1 && (!live_ || drop_after_frames_ == 0)) {
-      next_due_ns_ = now;  // fell behind, losing nothing: resync
     }
     due_ns = next_due_ns_;
     next_due_ns_ += frame_duration_ns_;
