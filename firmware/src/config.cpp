@@ -114,7 +114,7 @@ DaemonConfig parse_config_text(const std::string& text, const std::string& origi
     s->number("analogue_gain", &c.camera.analogue_gain, 1, 64);
     s->number("frame_duration_us", &c.camera.frame_duration_us, 1000, 1e7);
     s->number("timeout_ms", &c.camera.timeout_ms, 50, 60000);
-    s->number("buffers", &c.camera.buffers, 2, 16);
+    s->number("buffers", &c.camera.buffers, 2, 64);
     s->done();
   }
   if (auto s = top.sub("file")) {

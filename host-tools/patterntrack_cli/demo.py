@@ -34,11 +34,13 @@ import json
 import math
 import multiprocessing as mp
 import os
+import queue
 import secrets
 import shutil
 import socket
 import sys
 import tempfile
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,7 +57,16 @@ DEVICE_ID_BASE = 0x5054_0000_0000_0100  # module ids of the demo's devices
 BENCH_MODULE_NICE = 10  # --bench: modules run below the host's priority
 NAN3 = np.full(3, np.nan)  # a missing position (shared, never written)
 NAN33 = np.full((3, 3), np.nan)  # a missing rotation
-CAMERA_QUEUE_S = 0.075  # paced modules: seconds of frames their camera queue holds
+# Paced modules: seconds of frames their camera queue holds (32 buffers at 210 FPS,
+# 9 MB of raw 640 x 360 frames on the Pi). It rides out the start-up burst, when eight
+# modules and the host's first searches share this machine's two cores.
+CAMERA_QUEUE_S = 0.15
+HOST_RCVBUF_BYTES = 8 << 20  # the host's UDP receive buffer asked for
+DATAGRAM_BYTES = 2304  # kernel memory a ~1 KB dot-frame datagram takes in that buffer
+HOST_BACKLOG_S = 0.5  # the host should be able to fall this far behind without loss
+RECEIVE_WAKE_S = 0.1  # the receive thread checks this often whether to stop
+SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # Linux: beyond rmem_max (privileged)
+SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)  # Linux: datagrams the socket dropped
 STREAM_START_S = 0.3  # paced: the streams start this long after the last module is up
 BENCH_STEADY_S = 3.0  # --bench: seconds measured once every module streams
 DECODE_ALLOWANCE_S = 0.03  # CPU s per frame allowed for a module's decode-ahead
@@ -240,8 +251,19 @@ class Host:
         self.n = n
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+        self.receive_buffer = grow_receive_buffer(self.sock, HOST_RCVBUF_BYTES)  # bytes
+        # The kernel counts the datagrams this socket dropped when its buffer was full;
+        # each received datagram carries the count.
+        self.sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+        self.socket_drops = 0
         self.port = self.sock.getsockname()[1]
+        # A thread of its own empties the socket as datagrams arrive and stamps their
+        # arrival: while the host tracks (the tracker releases the GIL), the kernel's
+        # buffer does not fill, and time sync answers are stamped when they came.
+        self.received: queue.SimpleQueue = queue.SimpleQueue()  # (bytes, addr, rx ns)
+        self.receiving = True
+        self.receiver = threading.Thread(target=self._receive, name="udp-receive", daemon=True)
+        self.receiver.start()
         self.addr: dict[int, tuple] = {}  # module id -> its UDP address
         self.sync: dict[int, object] = {}  # module id -> wire.ClockSync
         # Counters start above the wall clock in microseconds (PROTOCOL.md).
@@ -253,7 +275,24 @@ class Host:
         self.decode_errors = 0
 
     def close(self) -> None:
+        self.receiving = False
+        self.receiver.join()
         self.sock.close()
+
+    def _receive(self) -> None:
+        self.sock.settimeout(RECEIVE_WAKE_S)
+        while self.receiving:
+            try:
+                data, ancillary, _, addr = self.sock.recvmsg(65536, socket.CMSG_SPACE(4))
+            except socket.timeout:
+                continue
+            except OSError:  # the socket was closed under the thread
+                return
+            t_rx = time.monotonic_ns()
+            for level, kind, value in ancillary:
+                if level == socket.SOL_SOCKET and kind == SO_RXQ_OVFL and len(value) >= 4:
+                    self.socket_drops = int.from_bytes(value[:4], sys.byteorder)
+            self.received.put((data, addr, t_rx))
 
     def forget_modules(self) -> None:
         """New module processes will send from new ports."""
@@ -299,36 +338,46 @@ class Host:
 
     def poll(self, timeout_s: float):
         """Yield (module id, dot frame, host receive ns) for the dot frames that
-        arrive within timeout_s (then until the socket is empty); time sync answers
-        and acks are handled here."""
-        MT = self.wire.MsgType
-        self.sock.settimeout(timeout_s)
+        arrive within timeout_s, then for those already received by then; time sync
+        answers and acks are handled here."""
         deadline = time.monotonic() + timeout_s
-        while True:
+        while (left := deadline - time.monotonic()) > 0:
             try:
-                data, addr = self.sock.recvfrom(65536)
-            except (socket.timeout, BlockingIOError):
-                return
-            t_rx = time.monotonic_ns()
-            err, msg = self.wire.try_decode(data)
-            if msg is None:
-                self.decode_errors += 1
-                continue
-            mid = msg.module_id
-            self.addr[mid] = addr
-            if msg.type == MT.DOT_FRAME:
-                yield mid, msg.payload, t_rx
-            elif msg.type == MT.TIME_SYNC_RESPONSE:
-                r = msg.payload
-                if self.requests.pop(r.request_id, None) == r.t1_host_ns:
-                    sync = self.sync.setdefault(mid, self.wire.ClockSync())
-                    sync.add(r.t1_host_ns, r.t2_module_ns, r.t3_module_ns, t_rx)
-            elif msg.type == MT.ACK:
-                self.acks.setdefault(mid, []).append(msg.payload)
-            if time.monotonic() >= deadline:
-                self.sock.settimeout(0.0)
-            else:
-                self.sock.settimeout(max(deadline - time.monotonic(), 1e-4))
+                yield from self._handle(*self.received.get(timeout=left))
+            except queue.Empty:
+                break
+        for _ in range(self.received.qsize()):
+            yield from self._handle(*self.received.get_nowait())
+
+    def _handle(self, data: bytes, addr, t_rx: int):
+        """Decodes one datagram; yields (module id, dot frame, receive ns) for a dot frame."""
+        MT = self.wire.MsgType
+        err, msg = self.wire.try_decode(data)
+        if msg is None:
+            self.decode_errors += 1
+            return
+        mid = msg.module_id
+        self.addr[mid] = addr
+        if msg.type == MT.DOT_FRAME:
+            yield mid, msg.payload, t_rx
+        elif msg.type == MT.TIME_SYNC_RESPONSE:
+            r = msg.payload
+            if self.requests.pop(r.request_id, None) == r.t1_host_ns:
+                sync = self.sync.setdefault(mid, self.wire.ClockSync())
+                sync.add(r.t1_host_ns, r.t2_module_ns, r.t3_module_ns, t_rx)
+        elif msg.type == MT.ACK:
+            self.acks.setdefault(mid, []).append(msg.payload)
+
+
+def grow_receive_buffer(sock: socket.socket, want: int) -> int:
+    """Sets sock's receive buffer to want bytes, past net.core.rmem_max when the
+    process may (SO_RCVBUFFORCE needs CAP_NET_ADMIN); returns the bytes the kernel
+    granted (it books twice the value set, for its own overhead)."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, want)
+    except OSError:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, want)
+    return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
 
 
 def process_cpu_s(pid: int) -> float | None:
@@ -476,7 +525,7 @@ class Demo:
             sim={"dir": str(folder), "fps": fps, "start_with_schedule": start_with_schedule},
             # The camera's frame queue: CAMERA_QUEUE_S of frames at this rate (a module
             # further behind loses frames), within what the firmware allows.
-            camera={"buffers": min(16, max(4, math.ceil(fps * CAMERA_QUEUE_S)))},
+            camera={"buffers": min(32, max(4, math.ceil(fps * CAMERA_QUEUE_S)))},
             file={"fps": fps, "loop": False},
             status_period_ms=1000,
         )
@@ -712,6 +761,7 @@ class Demo:
         # measured once all of them stream.
         # Paced, each module waits (after decoding its folder) for the schedule, which
         # goes out once all of them are up: their streams start together.
+        drops_before = self.host.socket_drops
         procs = self.start_modules(
             streams,
             fps,
@@ -815,6 +865,7 @@ class Demo:
             "rate": rate,
             "module_cpu_ms": module_ms,
             "host_cpu_ms": host_ms,
+            "socket_drops": self.host.socket_drops - drops_before,
         }
 
     def live_lines(self, pairs, received: int, progress: float, start: float) -> list[str]:
@@ -1109,6 +1160,15 @@ def run(args) -> int:
             f"PatternTrack demo: {args.devices} simulated phones on a {SURFACE}, each with a "
             f"module running {firmware.name} (UDP to 127.0.0.1:{demo.host.port})"
         )
+        rate = SUPERFRAME_HZ * args.devices * (args.devices - 1)  # dot frames/s, all peers
+        held_s = demo.host.receive_buffer / DATAGRAM_BYTES / rate
+        if held_s < HOST_BACKLOG_S:
+            print(
+                f"note: the host's UDP receive buffer ({demo.host.receive_buffer >> 10} KiB, "
+                f"net.core.rmem_max) holds about {held_s * 1e3:.0f} ms of dot frames at "
+                f"{rate:.0f} frames/s; a host further behind drops frames. "
+                f"`sysctl -w net.core.rmem_max={HOST_RCVBUF_BYTES}` raises it"
+            )
         print(
             f"slot schedule: {args.devices} slots per superframe at {SUPERFRAME_HZ:g} Hz, "
             "cold start"
@@ -1162,6 +1222,7 @@ def run(args) -> int:
                 "tracked": res["received"],
                 "lost": res["total"] - res["received"],
                 "lost_once_all_stream": lost_in(res["sequences"], window) if window else None,
+                "dropped_by_host_socket": res["socket_drops"],
                 "peer_fps_min": min(fps, default=0.0),
             }
             steady = (
@@ -1169,11 +1230,16 @@ def run(args) -> int:
                 if window and args.devices > 2
                 else ""
             )
+            where = "by modules running behind their camera"
+            if res["socket_drops"]:
+                where = (
+                    f"{res['socket_drops']} of them dropped by the host's full receive buffer "
+                    f"({demo.host.receive_buffer >> 10} KiB), the rest {where}"
+                )
             print(
                 f"  real time: {real_time['tracked']} of {real_time['rendered']} dot frames "
-                f"tracked ({real_time['lost']} lost by modules running behind their camera"
-                f"{steady}), slowest peer {real_time['peer_fps_min']:.1f} of "
-                f"{SUPERFRAME_HZ:g} FPS"
+                f"tracked ({real_time['lost']} lost {where}{steady}), slowest peer "
+                f"{real_time['peer_fps_min']:.1f} of {SUPERFRAME_HZ:g} FPS"
             )
         if args.bench:
             bench = bench_figures(res, args.devices)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -113,6 +114,54 @@ def test_frames_lost_are_the_sequence_gaps_within_the_window():
     assert demo.lost_in(seqs, (1.0, 1.3)) == 2 + 1
     assert demo.lost_in(seqs, (0.0, 3.0)) == 2 + 3 + 1
     assert demo.lost_in(seqs, (5.0, 6.0)) == 0
+
+
+def _dot_frame_datagram(module_id: int, sequence: int) -> bytes:
+    from patterntrack import wire
+
+    frame = wire.DotFrame()
+    frame.sequence = sequence
+    return wire.encode(module_id, frame)
+
+
+def test_host_takes_dot_frames_off_its_socket_and_counts_bad_datagrams():
+    host = demo.Host(2, {})
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for seq in range(5):
+            tx.sendto(_dot_frame_datagram(0x77, seq), ("127.0.0.1", host.port))
+        tx.sendto(b"not a wire message", ("127.0.0.1", host.port))
+        got = [(mid, fr.sequence) for mid, fr, _ in host.poll(0.5)]
+        assert got == [(0x77, s) for s in range(5)]
+        assert host.decode_errors == 1
+        assert host.addr[0x77] == ("127.0.0.1", tx.getsockname()[1])  # answers go back there
+    finally:
+        tx.close()
+        host.close()
+    assert not host.receiver.is_alive()  # close leaves no thread behind
+
+
+def test_host_counts_every_datagram_its_full_socket_dropped(monkeypatch):
+    # A receive buffer of a few datagrams and a burst far beyond it: each datagram
+    # sent is either taken or counted as dropped by the kernel, none vanishes.
+    monkeypatch.setattr(demo, "HOST_RCVBUF_BYTES", 4096)
+    host = demo.Host(2, {})
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sent = 3000
+    try:
+        data = [_dot_frame_datagram(0x77, seq) for seq in range(sent)]
+        for d in data:
+            tx.sendto(d, ("127.0.0.1", host.port))
+        time.sleep(0.2)  # the buffer empties; the next datagram carries the drop count
+        tx.sendto(_dot_frame_datagram(0x77, sent), ("127.0.0.1", host.port))
+        sent += 1
+        taken = sum(1 for _ in host.poll(1.0))
+    finally:
+        tx.close()
+        host.close()
+    assert host.receive_buffer < 64 << 10
+    assert host.socket_drops > 0
+    assert taken + host.socket_drops == sent
 
 
 def test_bad_arguments_are_rejected(capsys):
