@@ -65,8 +65,6 @@ HOST_RCVBUF_BYTES = 8 << 20  # the host's UDP receive buffer asked for
 DATAGRAM_BYTES = 2304  # kernel memory a ~1 KB dot-frame datagram takes in that buffer
 HOST_BACKLOG_S = 0.5  # the host should be able to fall this far behind without loss
 RECEIVE_WAKE_S = 0.1  # the receive thread checks this often whether to stop
-SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # Linux: beyond rmem_max (privileged)
-SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)  # Linux: datagrams the socket dropped
 STREAM_START_S = 0.3  # paced: the streams start this long after the last module is up
 BENCH_STEADY_S = 3.0  # --bench: seconds measured once every module streams
 DECODE_ALLOWANCE_S = 0.03  # CPU s per frame allowed for a module's decode-ahead
@@ -246,15 +244,17 @@ class Host:
 
     def __init__(self, n: int, keys: dict[int, bytes]):
         from patterntrack import wire
+        from patterntrack.links import udp
 
         self.wire = wire
+        self.udp = udp
         self.n = n
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
-        self.receive_buffer = grow_receive_buffer(self.sock, HOST_RCVBUF_BYTES)  # bytes
+        self.receive_buffer = udp.grow_receive_buffer(self.sock, HOST_RCVBUF_BYTES)  # bytes
         # The kernel counts the datagrams this socket dropped when its buffer was full;
-        # each received datagram carries the count.
-        self.sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+        # the next datagram received carries the count.
+        udp.count_socket_drops(self.sock)
         self.socket_drops = 0
         self.port = self.sock.getsockname()[1]
         # A thread of its own empties the socket as datagrams arrive and stamps their
@@ -283,15 +283,15 @@ class Host:
         self.sock.settimeout(RECEIVE_WAKE_S)
         while self.receiving:
             try:
-                data, ancillary, _, addr = self.sock.recvmsg(65536, socket.CMSG_SPACE(4))
+                data, ancillary, _, addr = self.sock.recvmsg(65536, self.udp.DROPS_CMSG_BYTES)
             except socket.timeout:
                 continue
             except OSError:  # the socket was closed under the thread
                 return
             t_rx = time.monotonic_ns()
-            for level, kind, value in ancillary:
-                if level == socket.SOL_SOCKET and kind == SO_RXQ_OVFL and len(value) >= 4:
-                    self.socket_drops = int.from_bytes(value[:4], sys.byteorder)
+            drops = self.udp.socket_drops_in(ancillary)
+            if drops is not None:
+                self.socket_drops = drops
             self.received.put((data, addr, t_rx))
 
     def forget_modules(self) -> None:
@@ -367,17 +367,6 @@ class Host:
                 sync.add(r.t1_host_ns, r.t2_module_ns, r.t3_module_ns, t_rx)
         elif msg.type == MT.ACK:
             self.acks.setdefault(mid, []).append(msg.payload)
-
-
-def grow_receive_buffer(sock: socket.socket, want: int) -> int:
-    """Sets sock's receive buffer to want bytes, past net.core.rmem_max when the
-    process may (SO_RCVBUFFORCE needs CAP_NET_ADMIN); returns the bytes the kernel
-    granted (it books twice the value set, for its own overhead)."""
-    try:
-        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, want)
-    except OSError:
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, want)
-    return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
 
 
 def process_cpu_s(pid: int) -> float | None:
@@ -1230,16 +1219,18 @@ def run(args) -> int:
                 if window and args.devices > 2
                 else ""
             )
-            where = "by modules running behind their camera"
+            lost = f"{real_time['lost']} lost by modules running behind their camera"
             if res["socket_drops"]:
-                where = (
-                    f"{res['socket_drops']} of them dropped by the host's full receive buffer "
-                    f"({demo.host.receive_buffer >> 10} KiB), the rest {where}"
+                lost = (
+                    f"{real_time['lost']} lost: {res['socket_drops']} dropped by the host's full "
+                    f"receive buffer ({demo.host.receive_buffer >> 10} KiB), "
+                    f"{max(0, real_time['lost'] - res['socket_drops'])} by modules running "
+                    "behind their camera"
                 )
             print(
                 f"  real time: {real_time['tracked']} of {real_time['rendered']} dot frames "
-                f"tracked ({real_time['lost']} lost {where}{steady}), slowest peer "
-                f"{real_time['peer_fps_min']:.1f} of {SUPERFRAME_HZ:g} FPS"
+                f"tracked ({lost}{steady}), slowest peer {real_time['peer_fps_min']:.1f} of "
+                f"{SUPERFRAME_HZ:g} FPS"
             )
         if args.bench:
             bench = bench_figures(res, args.devices)

@@ -102,6 +102,25 @@ def test_udp_accept_any_and_spoofed_id_from_a_second_address():
         b.close()
 
 
+def test_udp_counts_the_datagrams_its_full_socket_dropped():
+    # A receive buffer of a few datagrams, a burst far beyond it and nobody reading:
+    # every datagram sent is either received or counted as dropped, none vanishes.
+    with UdpLink("127.0.0.1", 0, accept_any=True, receive_buffer=4096) as link:
+        assert link.receive_buffer < 64 << 10
+        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sent = 500
+        for seq in range(sent):
+            tx.sendto(frame_bytes(7, seq), link.address)
+        received = 0
+        while link.recv(0.2) is not None:
+            received += 1
+        tx.sendto(frame_bytes(7, sent), link.address)  # carries the final drop count
+        assert link.recv(1).payload.sequence == sent
+        tx.close()
+    assert link.stats["socket_drops"] > 0
+    assert received + link.stats["socket_drops"] == sent
+
+
 def test_cpp_module_frames_over_udp_two_modules_never_mix():
     with UdpLink("127.0.0.1", 0, paired={0x11, 0x22}) as link:
         port = link.address[1]

@@ -4,12 +4,48 @@ from __future__ import annotations
 
 import select
 import socket
+import sys
 import time
 from collections.abc import Iterable
 from typing import Any
 
 from .. import wire
 from .base import Link
+
+RECEIVE_BUFFER_BYTES = 4 << 20  # asked for: ~2 s of a phone's 7 peers at 30 FPS
+SO_RCVBUFFORCE = getattr(socket, "SO_RCVBUFFORCE", 33)  # Linux: beyond rmem_max (privileged)
+SO_RXQ_OVFL = getattr(socket, "SO_RXQ_OVFL", 40)  # Linux: datagrams the socket dropped
+DROPS_CMSG_BYTES = socket.CMSG_SPACE(4)  # ancillary room recvmsg needs for that count
+
+
+def grow_receive_buffer(sock: socket.socket, want: int) -> int:
+    """Sets sock's receive buffer to want bytes, past net.core.rmem_max when the
+    process may (SO_RCVBUFFORCE needs CAP_NET_ADMIN); returns the bytes the kernel
+    granted (it books twice the value set, for its own overhead)."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, want)
+    except OSError:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, want)
+    return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
+
+
+def count_socket_drops(sock: socket.socket) -> bool:
+    """Asks the kernel to attach to received datagrams the count of those the socket
+    dropped because its buffer was full (Linux); False where it cannot."""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_RXQ_OVFL, 1)
+    except OSError:
+        return False
+    return True
+
+
+def socket_drops_in(ancillary: list) -> int | None:
+    """The socket's drop count carried by one datagram's ancillary data (recvmsg with
+    DROPS_CMSG_BYTES of room), None when the datagram carries none (nothing dropped)."""
+    for level, kind, value in ancillary:
+        if level == socket.SOL_SOCKET and kind == SO_RXQ_OVFL and len(value) >= 4:
+            return int.from_bytes(value[:4], sys.byteorder)
+    return None
 
 
 class UdpLink(Link):
@@ -19,7 +55,10 @@ class UdpLink(Link):
     address it sends from; datagrams claiming that id from another address are dropped
     (stats['address_conflicts']) until the first address has been silent for
     `stale_after` seconds. Then the module counts as reconnected (a new session), which
-    is also what happens when a module reboots and sends from a new port."""
+    is also what happens when a module reboots and sends from a new port.
+
+    The socket asks for receive_buffer bytes (.receive_buffer: what the kernel granted);
+    datagrams it had to drop while full are counted in stats['socket_drops'] (Linux)."""
 
     def __init__(
         self,
@@ -28,12 +67,15 @@ class UdpLink(Link):
         paired: Iterable[int] | None = None,
         accept_any: bool = False,
         stale_after: float = 2.0,
+        receive_buffer: int = RECEIVE_BUFFER_BYTES,
     ) -> None:
         super().__init__(paired, accept_any)
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         self._sock = socket.socket(family, socket.SOCK_DGRAM)
         self._sock.bind((host, port))
         self._sock.setblocking(False)
+        self.receive_buffer = grow_receive_buffer(self._sock, receive_buffer)  # bytes
+        count_socket_drops(self._sock)
         self.stale_after = stale_after
         self._peers: dict[int, tuple[Any, float]] = {}  # module id -> (address, last seen)
 
@@ -56,13 +98,18 @@ class UdpLink(Link):
             return out
         while True:
             try:
-                data, addr = self._sock.recvfrom(wire.MAX_MESSAGE_BYTES + 1)
+                data, ancillary, _, addr = self._sock.recvmsg(
+                    wire.MAX_MESSAGE_BYTES + 1, DROPS_CMSG_BYTES
+                )
             except BlockingIOError:
                 return out
             except ConnectionRefusedError:  # ICMP from an earlier send to a gone module
                 self.stats["refused"] += 1
                 continue
             out.append((data, addr, time.monotonic_ns()))
+            drops = socket_drops_in(ancillary)
+            if drops is not None:
+                self.stats["socket_drops"] = drops
 
     def _session_for(self, msg: wire.Message, source: Any) -> int:
         now = time.monotonic()
