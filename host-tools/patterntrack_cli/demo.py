@@ -388,6 +388,7 @@ class CpuMeter:
         self.first: dict[int, float] = {}  # module -> its CPU s at its first frame
         self.last: dict[int, float] = {}
         self.frames: dict[int, int] = {}  # frames after the first
+        self.sampled: dict[int, int] = {}  # frames counted at the last reading kept
         self.host0: float | None = None  # host CPU s at the first frame
         self.host_frames0 = 0  # frames received by then
 
@@ -404,11 +405,16 @@ class CpuMeter:
             self.frames[m] = 0
 
     def sample(self) -> None:
-        """Before the modules are polled (reaped): the last reading of each."""
+        """Before the modules are polled (reaped): the last reading of each that is
+        still streaming (a module past its last frame is freeing its decoded folder,
+        which is not per-frame work)."""
         for m in self.first:
+            if self.frames[m] == self.sampled.get(m):
+                continue
             cpu = process_cpu_s(self.procs[m].pid)
             if cpu is not None:
                 self.last[m] = cpu
+                self.sampled[m] = self.frames[m]
 
     def per_frame_ms(self, received: int) -> tuple[float, float]:
         n = sum(self.frames.values())
