@@ -188,6 +188,7 @@ def test_short_demo_end_to_end_leaves_nothing_running(tmp_path):
     rt = summary["real_time"]  # every rendered frame is either tracked or counted lost
     assert rt["rendered"] == 2 * 45 and rt["tracked"] + rt["lost"] == rt["rendered"]
     assert rt["tracked"] == sum(summary["pairs"][p]["frames"] for p in summary["pairs"])
+    assert 0 <= rt["dropped_by_host_socket"] <= rt["lost"]
     assert "real time:" in r.stdout
     assert (out / "demo.png").read_bytes()[:4] == b"\x89PNG"
     # No patterntrackd left behind (the children were this test's grandchildren).
