@@ -960,7 +960,8 @@ def summarize(result: dict, n: int) -> tuple[list[str], dict, dict | None]:
     if len(link):
         lines.append(
             f"    of which module (detect, lift, encode, send) + loopback: median "
-            f"{np.median(link):.2f} ms; host (decode, track): median {np.median(host):.2f} ms"
+            f"{np.median(link):.2f} ms; host (queue, decode, track): median "
+            f"{np.median(host):.2f} ms"
         )
     if len(steady_lat) and n > 2:  # with many modules, their start-up overlaps the run
         lines.append(
