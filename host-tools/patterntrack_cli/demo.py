@@ -63,7 +63,7 @@ NAN33 = np.full((3, 3), np.nan)  # a missing rotation
 CAMERA_QUEUE_S = 0.15
 HOST_RCVBUF_BYTES = 8 << 20  # the host's UDP receive buffer asked for
 DATAGRAM_BYTES = 2304  # kernel memory a ~1 KB dot-frame datagram takes in that buffer
-HOST_BACKLOG_S = 0.5  # the host should be able to fall this far behind without loss
+HOST_BACKLOG_S = 0.5  # s the host's receive thread may be held up without losing frames
 RECEIVE_WAKE_S = 0.1  # the receive thread checks this often whether to stop
 STREAM_START_S = 0.3  # paced: the streams start this long after the last module is up
 BENCH_STEADY_S = 3.0  # --bench: seconds measured once every module streams
@@ -1162,8 +1162,9 @@ def run(args) -> int:
             print(
                 f"note: the host's UDP receive buffer ({demo.host.receive_buffer >> 10} KiB, "
                 f"net.core.rmem_max) holds about {held_s * 1e3:.0f} ms of dot frames at "
-                f"{rate:.0f} frames/s; a host further behind drops frames. "
-                f"`sysctl -w net.core.rmem_max={HOST_RCVBUF_BYTES}` raises it"
+                f"{rate:.0f} frames/s; a receive thread held up longer (a stall of this "
+                f"machine) drops frames. `sysctl -w net.core.rmem_max={HOST_RCVBUF_BYTES}` "
+                "raises it"
             )
         print(
             f"slot schedule: {args.devices} slots per superframe at {SUPERFRAME_HZ:g} Hz, "
