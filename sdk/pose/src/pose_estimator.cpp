@@ -104,7 +104,7 @@ void PoseEstimator::take(const RefineResult& r, const std::string& what, PoseEst
     est.ok = true;
 }
 
-PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P) const {
+PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P, bool thorough_if_unsettled) const {
   const Stopwatch watch;
   PoseEstimate est;
   const int n = static_cast<int>(P.cols());
@@ -121,7 +121,7 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P) const {
   std::vector<RefineResult> full = search(P, quads, opt_.fast, est);
   const bool settled = !full.empty() && full[0].inliers >= opt_.good_fraction * n &&
                        full[0].cost <= opt_.settled_cost;
-  if (!settled) {
+  if (!settled && thorough_if_unsettled) {
     for (RefineResult& f : search(P, quads, opt_.thorough, est)) add_distinct(full, std::move(f));
     sort_by_cost(full);
   }

@@ -160,10 +160,23 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
       weigh_twin(points, e, timestamp, dt, fresh);
       return e;
     }
-    PoseEstimate f = est_.estimate(points);
+    // A weak fit near the prediction (part of the pattern hidden, doubled or off the
+    // surface) is weighed by the fast search pass alone: a pose it finds within the gate
+    // that explains the dots better by research_margin replaces the track, otherwise
+    // the track stands. The thorough pass, ~30 times the fast one, is left to frames
+    // the track does not explain at all.
+    const bool weak = e.ok && passes_gate(e.T_viewer_projector, pred, dt);
+    PoseEstimate f = est_.estimate(points, !weak);
     last_search_ = timestamp;
+    const bool chosen = f.ok && choose_against_prior(f, pred, dt, n);
+    if (weak && !(chosen && static_cast<double>(n) * (e.cost - f.cost) > opt_.research_margin)) {
+      e.source = "track";
+      const bool fresh = accept(e, timestamp);
+      weigh_twin(points, e, timestamp, dt, fresh);
+      return e;
+    }
     if (!f.ok) return f;
-    if (!choose_against_prior(f, pred, dt, n)) {
+    if (!chosen) {
       PoseEstimate none;
       none.matches.assign(n, -1);
       none.reason = "motion gate: no hypothesis within " +

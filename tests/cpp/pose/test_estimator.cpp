@@ -71,6 +71,29 @@ TEST(PoseEstimator, NoisyScenesWithOutliers) {
   EXPECT_GE(matched_right, matched_total * 95 / 100);
 }
 
+TEST(PoseEstimator, FastPassOnlyWhenATrackerAsksForIt) {
+  // Stray light (40 points beside 60 or more dots) leaves the fast pass unsettled, so the
+  // full search goes on with the thorough pass; asked for the fast pass alone, it
+  // stops within the fast pass's squares and still finds the pose.
+  const PoseEstimator est(model());
+  std::mt19937 rng(9);
+  int compared = 0;
+  SceneOptions stray;
+  stray.outliers = 40;
+  for (int k = 0; k < 40 && compared < 5; ++k) {
+    const Scene s = make_scene(model(), rng, stray);
+    if (s.points.cols() < 100) continue;  // at least 60 dots besides the stray points
+    const auto full = est.estimate(s.points);
+    const auto fast = est.estimate(s.points, false);
+    if (full.squares_tried <= est.options().fast.max_squares) continue;  // settled fast
+    ++compared;
+    EXPECT_LE(fast.squares_tried, est.options().fast.max_squares);
+    ASSERT_TRUE(fast.ok) << fast.reason;
+    EXPECT_LT(pos_err(fast.T_viewer_projector, s.T_viewer_projector), 0.1);
+  }
+  EXPECT_GE(compared, 3);
+}
+
 TEST(PoseEstimator, PartialPatternOneSquarePlusAFewDots) {
   const PoseEstimator est(model());
   std::mt19937 rng(5);

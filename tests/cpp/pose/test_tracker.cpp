@@ -105,6 +105,27 @@ TEST(Tracker, MotionGateRejectsAnImplausibleJump) {
   EXPECT_NE(e.reason.find("motion gate"), std::string::npos) << e.reason;
 }
 
+TEST(Tracker, AWeakFitNearThePredictionKeepsTheTrack) {
+  Tracker trk(model());
+  std::mt19937 rng(8);
+  for (int k = 0; k < 10; ++k) {
+    const Scene s = observe(model(), rng, pose_at(k / 30.0, 0.1), kNormal, kD);
+    ASSERT_TRUE(trk.update(s.points, k / 30.0).ok);
+  }
+  // One frame where a third of the points are stray light: the track explains
+  // fewer than min_track_fraction of them, yet it is right, and it stands.
+  SceneOptions stray;
+  Scene s = observe(model(), rng, pose_at(10 / 30.0, 0.1), kNormal, kD, stray);
+  stray.outliers = static_cast<int>(s.points.cols()) / 2;
+  s = observe(model(), rng, pose_at(10 / 30.0, 0.1), kNormal, kD, stray);
+  const auto e = trk.update(s.points, 10 / 30.0);
+  ASSERT_TRUE(e.ok) << e.reason;
+  EXPECT_LT(e.inliers, pt::pose::TrackerOptions{}.min_track_fraction * s.points.cols());
+  EXPECT_EQ(e.source, "track");
+  EXPECT_LT((e.T_viewer_projector.t - s.T_viewer_projector.t).norm(), 0.03);
+  EXPECT_LT(ang_err(e.T_viewer_projector, s.T_viewer_projector), 0.02);
+}
+
 TEST(Tracker, ReacquiresAfterLoss) {
   Tracker trk(model());
   std::mt19937 rng(6);

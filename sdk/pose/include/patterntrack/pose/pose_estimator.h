@@ -106,8 +106,11 @@ class PoseEstimator {
  public:
   explicit PoseEstimator(const PatternModel& model, EstimatorOptions options = {});
 
-  // Full single-frame search. Throws std::invalid_argument on non-finite input.
-  PoseEstimate estimate(const Eigen::Matrix3Xd& points) const;
+  // Single-frame search: the fast pass, then the thorough pass when the fast one
+  // leaves the frame unsettled, unless thorough_if_unsettled is false (a tracker
+  // that has a pose of its own to weigh the answer against). Throws
+  // std::invalid_argument on non-finite input.
+  PoseEstimate estimate(const Eigen::Matrix3Xd& points, bool thorough_if_unsettled = true) const;
 
   // Local solution from a prior pose (no search): match, refine, validate.
   PoseEstimate refine_from(const Eigen::Matrix3Xd& points, const Rigid& T_viewer_projector,

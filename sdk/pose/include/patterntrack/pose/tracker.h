@@ -7,7 +7,10 @@
 //
 // Per frame: predict the pose at the frame's time with constant linear and
 // angular velocity; fast path: match the dots around the prediction and refine
-// (no search). If that does not explain the frame, run the full search and
+// (no search). If that explains the frame only weakly (fewer than
+// min_track_fraction of the dots, but within the gate), the fast search pass
+// weighs it and the track stands unless that finds a better pose within the gate.
+// If it does not explain the frame at all, run the full search and
 // take the best pose that passes the motion gate (a jump of more than
 // max_speed * dt from the prediction, by default 20 cm in 33 ms, is
 // implausible), else its runner-up, else report no estimate. Of two that pass,
