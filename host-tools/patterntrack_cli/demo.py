@@ -352,7 +352,7 @@ class Host:
     def _handle(self, data: bytes, addr, t_rx: int):
         """Decodes one datagram; yields (module id, dot frame, receive ns) for a dot frame."""
         MT = self.wire.MsgType
-        err, msg = self.wire.try_decode(data)
+        _, msg = self.wire.try_decode(data)
         if msg is None:
             self.decode_errors += 1
             return

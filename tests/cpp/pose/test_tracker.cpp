@@ -35,6 +35,14 @@ Rigid pose_at(double t, double speed) {
   return Rigid{look_rotation(Eigen::Vector3d(0, 0, 1.8) - c, 0.4 + 0.5 * t), c};
 }
 
+// Frames 0 .. n-1 of the slow trajectory (10 cm/s), each tracked.
+void track_slowly(Tracker& trk, std::mt19937& rng, int n) {
+  for (int k = 0; k < n; ++k) {
+    const Scene s = observe(model(), rng, pose_at(k / 30.0, 0.1), kNormal, kD);
+    ASSERT_TRUE(trk.update(s.points, k / 30.0).ok);
+  }
+}
+
 // A narrow view of a far pattern: about 20 noisy dots, where one frame often
 // cannot tell the pose from its near-180-degree roll twin (PATTERN.md). The
 // projector at x metres (y 0.05, z 0.3) aims at the wall 2.2 m away, rolling.
@@ -92,10 +100,7 @@ TEST(Tracker, ConstantVelocityAddsNoLag) {
 TEST(Tracker, MotionGateRejectsAnImplausibleJump) {
   Tracker trk(model());
   std::mt19937 rng(5);
-  for (int k = 0; k < 10; ++k) {
-    const Scene s = observe(model(), rng, pose_at(k / 30.0, 0.1), kNormal, kD);
-    ASSERT_TRUE(trk.update(s.points, k / 30.0).ok);
-  }
+  ASSERT_NO_FATAL_FAILURE(track_slowly(trk, rng, 10));
   // Next frame: a projector 60 cm away, 33 ms later.
   Rigid far = pose_at(10 / 30.0, 0.1);
   far.t += Eigen::Vector3d(0.6, 0.0, 0.0);
@@ -108,10 +113,7 @@ TEST(Tracker, MotionGateRejectsAnImplausibleJump) {
 TEST(Tracker, AWeakFitNearThePredictionKeepsTheTrack) {
   Tracker trk(model());
   std::mt19937 rng(8);
-  for (int k = 0; k < 10; ++k) {
-    const Scene s = observe(model(), rng, pose_at(k / 30.0, 0.1), kNormal, kD);
-    ASSERT_TRUE(trk.update(s.points, k / 30.0).ok);
-  }
+  ASSERT_NO_FATAL_FAILURE(track_slowly(trk, rng, 10));
   // One frame where a third of the points are stray light: the track explains
   // fewer than min_track_fraction of them, yet it is right, and it stands.
   SceneOptions stray;
@@ -129,10 +131,7 @@ TEST(Tracker, AWeakFitNearThePredictionKeepsTheTrack) {
 TEST(Tracker, ReacquiresAfterLoss) {
   Tracker trk(model());
   std::mt19937 rng(6);
-  for (int k = 0; k < 5; ++k) {
-    const Scene s = observe(model(), rng, pose_at(k / 30.0, 0.1), kNormal, kD);
-    ASSERT_TRUE(trk.update(s.points, k / 30.0).ok);
-  }
+  ASSERT_NO_FATAL_FAILURE(track_slowly(trk, rng, 5));
   for (int k = 5; k < 40; ++k) EXPECT_FALSE(trk.update(Eigen::Matrix3Xd(3, 0), k / 30.0).ok);
   // The peer reappears far away after more than lost_after seconds: no gate applies.
   Rigid moved = pose_at(40 / 30.0, 0.1);
