@@ -82,9 +82,13 @@ bool surface_from_wire(const wire::Surface& in, Surface* out, std::string* error
   auto map = std::make_shared<DepthMap>();
   map->width = in.cols;
   map->height = in.rows;
-  map->z_m = in.depth_m;
-  for (float& z : map->z_m) {
-    if (!std::isfinite(z) || z < 0) z = 0;
+  // The wire carries depth in 1/4096 m steps below 16 m: kept in those steps,
+  // exactly. A sample that is not a depth in that range is a hole.
+  map->step_m = 1.0f / 4096;
+  map->z_steps.resize(in.depth_m.size());
+  for (std::size_t k = 0; k < in.depth_m.size(); ++k) {
+    const float steps = in.depth_m[k] * 4096.0f;  // NaN stays NaN
+    map->z_steps[k] = steps > 0 && steps < 65535.5f ? static_cast<uint16_t>(std::lround(steps)) : 0;
   }
   out->depth = std::move(map);
   return true;

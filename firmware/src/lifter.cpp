@@ -130,8 +130,8 @@ void Lifter::prefetch_windows(const std::vector<Detection>& detections,
   for (const Detection& det : detections) {
     const Window w = window_around(depth_pixel({det.u_px, det.v_px}, depth), depth);
     for (int y = w.y0; y <= w.y1 && w.x0 <= w.x1; ++y) {
-      __builtin_prefetch(&depth.z_m[static_cast<std::size_t>(y) * depth.width + w.x0]);
-      __builtin_prefetch(&depth.z_m[static_cast<std::size_t>(y) * depth.width + w.x1]);
+      __builtin_prefetch(&depth.z_steps[static_cast<std::size_t>(y) * depth.width + w.x0]);
+      __builtin_prefetch(&depth.z_steps[static_cast<std::size_t>(y) * depth.width + w.x1]);
       rays_.prefetch(w.x0, w.x1, y);
     }
   }
@@ -143,7 +143,7 @@ void Lifter::lift(const std::vector<Detection>& detections, const Surface& surfa
   dots->reserve(detections.size());
   const bool have_depth =
       surface.depth && surface.depth->width > 1 && surface.depth->height > 1 &&
-      surface.depth->z_m.size() ==
+      surface.depth->z_steps.size() ==
           static_cast<std::size_t>(surface.depth->width) * surface.depth->height;
   if (!have_depth && !surface.plane) *frame_flags |= kFrameNoSurface;
   if (have_depth) {

@@ -1,9 +1,11 @@
 // Surface models the lifter intersects dot rays with.
 //
 // Plane: points X with n . X = d in the IR camera frame (n unit, d metres).
-// DepthMap: z depth in metres per cell, 0 = no depth, on a pixel
-// grid registered to the IR image (same field of view; it may be coarser,
-// pixel centres map by (u + 0.5) * w_depth / w_ir - 0.5).
+// DepthMap: z depth per cell in fixed steps of step_m metres, 0 = no depth, on
+// a pixel grid registered to the IR image (same field of view; it may be coarser,
+// pixel centres map by (u + 0.5) * w_depth / w_ir - 0.5). 16-bit steps, as the
+// sources carry depth (capture folders in mm, the wire in 1/4096 m): a decoded
+// frame's depth takes half the memory of floats.
 #pragma once
 
 #include <Eigen/Core>
@@ -23,8 +25,12 @@ struct Plane {
 struct DepthMap {
   int width = 0;
   int height = 0;
-  std::vector<float> z_m;  // row-major, metres, 0 = no depth
-  float at(int x, int y) const { return z_m[static_cast<std::size_t>(y) * width + x]; }
+  float step_m = 1e-3f;           // metres per step of z_steps
+  std::vector<uint16_t> z_steps;  // row-major, 0 = no depth
+  // z at cell (x, y), metres (0 = no depth).
+  float at(int x, int y) const {
+    return step_m * static_cast<float>(z_steps[static_cast<std::size_t>(y) * width + x]);
+  }
 };
 
 // What the lifter may use for one frame; depth wins over the plane.

@@ -48,11 +48,17 @@ from pathlib import Path
 import numpy as np
 
 from .cli import CommandError
+from .progress import map_with_progress, worker_step
 
 SURFACE = "wood-table"
 SUPERFRAME_HZ = 30.0  # each peer is seen this often
 MAX_DEVICES = 8
 MAX_SCHEDULE_SUPERFRAMES = 40
+# Scene time tracked by default, s: two phones 6 s (360 frames to render); more phones
+# 3 s, as eight phones make 1680 dot frames per second of scene (about 90 s of
+# rendering per second of scene on two cores).
+DEFAULT_SECONDS_TWO = 6.0
+DEFAULT_SECONDS_MORE = 3.0
 DEVICE_ID_BASE = 0x5054_0000_0000_0100  # module ids of the demo's devices
 BENCH_MODULE_NICE = 10  # --bench: modules run below the host's priority
 NAN3 = np.full(3, np.nan)  # a missing position (shared, never written)
@@ -171,16 +177,20 @@ def render_stream(job: dict) -> int:
     writer = CaptureWriter(job["folder"], opts.camera(), overwrite=True)
     for fr in scenes.simulate(scene, len(caps), job["seed"], opts):
         writer.write(fr.index, fr.image, fr.depth_mm, fr.plane, fr.meta)
+        worker_step()
     return len(caps)
 
 
-def render_all(jobs: list[dict], workers: int) -> None:
-    if not jobs:
-        return
-    ctx = mp.get_context("fork")
+def render_all(jobs: list[dict], workers: int, label: str | None = None) -> None:
+    """Renders the jobs' capture folders over `workers` processes, the longest first;
+    with a label, a bar of the frames rendered (on stdout, with the demo's output)."""
     jobs = sorted(jobs, key=lambda j: -len(j["captures"]))
-    with ctx.Pool(min(workers, len(jobs))) as pool:
-        pool.map(render_stream, jobs, chunksize=1)
+    if label is None:
+        with mp.get_context("fork").Pool(max(1, min(workers, len(jobs)))) as pool:
+            pool.map(render_stream, jobs, chunksize=1)
+        return
+    total = sum(len(j["captures"]) for j in jobs)
+    map_with_progress(render_stream, jobs, workers, total, label, stream=sys.stdout)
 
 
 def superframe_captures(schedule, superframe: int, n: int, own_slot_too: bool) -> dict:
@@ -718,13 +728,11 @@ class Demo:
                 }
             )
         total = sum(len(c) for c in caps.values())
-        print(
-            f"rendering {total} IR frames ({self.n} modules, {self.args.seconds:g} s)...",
-            flush=True,
+        render_all(
+            jobs,
+            self.args.jobs,
+            label=f"rendering IR frames ({self.n} modules, {self.args.seconds:g} s)",
         )
-        t0 = time.monotonic()
-        render_all(jobs, self.args.jobs)
-        print(f"  rendered in {time.monotonic() - t0:.1f} s", flush=True)
         # truth per module frame
         # Truth per module frame, from each frame's metadata alone (no image decoding).
         truth = {}
@@ -1116,7 +1124,12 @@ def register(sub) -> None:
         description=__doc__.split("\n\n")[0],
     )
     p.add_argument("--devices", type=int, default=2, help=f"phones on the table (2..{MAX_DEVICES})")
-    p.add_argument("--seconds", type=float, default=6.0, help="scene time to track (default 6)")
+    p.add_argument(
+        "--seconds",
+        type=float,
+        help=f"scene time to track (default {DEFAULT_SECONDS_TWO:g} s for two phones, "
+        f"{DEFAULT_SECONDS_MORE:g} s for more)",
+    )
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     p.add_argument("--firmware", help="patterntrackd binary (default: the release build)")
@@ -1139,6 +1152,8 @@ def run(args) -> int:
 
     if not 2 <= args.devices <= MAX_DEVICES:
         raise CommandError(f"--devices must be 2..{MAX_DEVICES}, got {args.devices}")
+    if args.seconds is None:
+        args.seconds = DEFAULT_SECONDS_TWO if args.devices == 2 else DEFAULT_SECONDS_MORE
     if not 0.5 <= args.seconds <= 120:
         raise CommandError(f"--seconds must be 0.5..120, got {args.seconds}")
     firmware = modules.find_firmware(args.firmware)

@@ -21,10 +21,8 @@ from __future__ import annotations
 import csv
 import json
 import math
-import multiprocessing as mp
 import os
 import shutil
-import sys
 import tempfile
 import time
 from dataclasses import asdict, dataclass
@@ -33,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from .cli import CommandError
+from .progress import map_with_progress, worker_step
 
 # A frame counts as "pattern detected" when the detector found this many dots that
 # the truth says belong to the peer's pattern (a unit square has 4; 6 leaves room).
@@ -223,21 +222,10 @@ def track_cell(cell, folder: Path, dot_frames: list[dict]) -> list[FrameRecord]:
     return out
 
 
-_progress = None  # shared counter in the workers
-
-
-def _init_worker(counter) -> None:
+def _init_worker() -> None:
     from . import modules
 
-    global _progress
-    _progress = counter
     modules.install_signal_handlers()  # a terminated worker stops its patterntrackd too
-
-
-def _step(n: int = 1) -> None:
-    if _progress is not None:
-        with _progress.get_lock():
-            _progress.value += n
 
 
 def run_cell(job: dict) -> list[dict]:
@@ -249,7 +237,7 @@ def run_cell(job: dict) -> list[dict]:
     cell = StudyCell.parse(job["cell"])
     folder = Path(job["workdir"]) / cell.key.replace(":", "_")
     simulate_cell(cell, job["seed"], job["frames"], folder)
-    _step()
+    worker_step()
     jsonl = folder / "dots.jsonl"
     cfg = modules.write_config(folder / "patterntrackd.json")
     modules.run(
@@ -265,9 +253,9 @@ def run_cell(job: dict) -> list[dict]:
         timeout_s=120 + job["frames"],
         log_path=folder / "patterntrackd.log",
     )
-    _step()
+    worker_step()
     recs = track_cell(cell, folder, read_dot_frames(jsonl))
-    _step()
+    worker_step()
     if not job["keep"]:
         shutil.rmtree(folder, ignore_errors=True)
     return [asdict(r) for r in recs]
@@ -554,22 +542,5 @@ def run(args) -> int:
 
 def _run_jobs(jobs: list[dict], n_workers: int) -> list[dict]:
     """Run the cells over a process pool with a progress bar on stderr."""
-    from .progress import Progress
-
-    ctx = mp.get_context("fork" if sys.platform != "win32" else "spawn")
-    counter = ctx.Value("i", 0)
-    total = 3 * len(jobs)
-    records: list[dict] = []
-    with (
-        Progress(total, "eval") as bar,
-        ctx.Pool(min(n_workers, len(jobs)), initializer=_init_worker, initargs=(counter,)) as pool,
-    ):
-        pending = pool.map_async(run_cell, jobs, chunksize=1)
-        while True:
-            pending.wait(0.2)
-            bar.step(counter.value - bar.done)
-            if pending.ready():
-                break
-        for recs in pending.get():
-            records.extend(recs)
-    return records
+    per_cell = map_with_progress(run_cell, jobs, n_workers, 3 * len(jobs), "eval", _init_worker)
+    return [r for recs in per_cell for r in recs]

@@ -1,12 +1,16 @@
 """A small progress bar for long work, drawn on stderr.
 
 On a terminal it redraws one line; otherwise (logs, pipes, tests) it prints nothing
-until the end, then one summary line, so captured output stays readable."""
+until the end, then one summary line, so captured output stays readable.
+map_with_progress runs jobs over a process pool with the bar following the units of
+work its workers report (worker_step)."""
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import sys
 import time
+from collections.abc import Callable
 
 
 class Progress:
@@ -31,11 +35,18 @@ class Progress:
         if self.total:
             fill = int(round(self.done / self.total * self.width))
             bar = "#" * fill + "." * (self.width - fill)
-            text = f"\r{self.label} [{bar}] {self.done}/{self.total} {note}"
+            text = f"\r{self.label} [{bar}] {self.done}/{self.total} {self._left()}{note}"
         else:  # unknown total: a counter
             text = f"\r{self.label}: {self.done} {note}"
-        self.stream.write(text[:120].ljust(120) if note else text)
+        self.stream.write(text[:120].ljust(120))
         self.stream.flush()
+
+    def _left(self) -> str:
+        """Time left at the rate so far, once there is a rate to go by."""
+        took = time.monotonic() - self.start
+        if not 0 < self.done < self.total or took < 1.0:
+            return ""
+        return f"~{(self.total - self.done) * took / self.done:.0f} s left "
 
     def __exit__(self, *exc) -> None:
         took = time.monotonic() - self.start
@@ -44,3 +55,49 @@ class Progress:
         count = f"{self.done}/{self.total}" if self.total else f"{self.done}"
         self.stream.write(f"{self.label}: {count} in {took:.1f} s\n")
         self.stream.flush()
+
+
+_worker_counter = None  # in a pool worker of map_with_progress: the shared count of units
+
+
+def _init_worker(counter, initializer: Callable[[], None] | None) -> None:
+    global _worker_counter
+    _worker_counter = counter
+    if initializer is not None:
+        initializer()
+
+
+def worker_step(n: int = 1) -> None:
+    """In a worker of map_with_progress: n more units of work done (elsewhere: nothing)."""
+    if _worker_counter is not None:
+        with _worker_counter.get_lock():
+            _worker_counter.value += n
+
+
+def map_with_progress(
+    fn: Callable,
+    jobs: list,
+    workers: int,
+    total: int,
+    label: str,
+    initializer: Callable[[], None] | None = None,
+    stream=None,
+) -> list:
+    """fn over jobs in a pool of `workers` processes (each first runs initializer), in
+    order, with a bar of `total` units that the workers report with worker_step (on
+    stream, default stderr)."""
+    if not jobs:
+        return []
+    ctx = mp.get_context("fork" if sys.platform != "win32" else "spawn")
+    counter = ctx.Value("i", 0)
+    with (
+        Progress(total, label, stream) as bar,
+        ctx.Pool(
+            min(workers, len(jobs)), initializer=_init_worker, initargs=(counter, initializer)
+        ) as pool,
+    ):
+        pending = pool.map_async(fn, jobs, chunksize=1)
+        while not pending.ready():
+            pending.wait(0.2)
+            bar.step(counter.value - bar.done)
+        return pending.get()

@@ -126,9 +126,9 @@ CapturedFrame CaptureFolder::read(std::size_t i) const {
     auto map = std::make_shared<DepthMap>();
     map->width = d.width;
     map->height = d.height;
-    map->z_m.resize(static_cast<std::size_t>(d.width) * d.height);
+    map->step_m = 1e-3f;  // the depth PNG holds millimetres
     const auto* mm = reinterpret_cast<const uint16_t*>(d.bytes.data());
-    for (std::size_t k = 0; k < map->z_m.size(); ++k) map->z_m[k] = 1e-3f * mm[k];
+    map->z_steps.assign(mm, mm + static_cast<std::size_t>(d.width) * d.height);
     out.surface.depth = std::move(map);
   }
   const fs::path plane = base / (out.name + ".plane.json");

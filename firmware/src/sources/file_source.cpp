@@ -46,7 +46,7 @@ namespace {
 // Memory a decoded frame holds, bytes (pixels and depth; the side data is small).
 std::size_t decoded_bytes(const CapturedFrame& f) {
   std::size_t n = sizeof(CapturedFrame) + f.image.bytes.size();
-  if (f.surface.depth) n += sizeof(DepthMap) + f.surface.depth->z_m.size() * sizeof(float);
+  if (f.surface.depth) n += sizeof(DepthMap) + f.surface.depth->z_steps.size() * sizeof(uint16_t);
   return n;
 }
 }  // namespace
@@ -83,6 +83,11 @@ void FileSource::start() {
   if (!ahead_.empty()) {
     PT_INFO(name() << ": " << ahead_.size() << " of " << folder_->size()
                    << " frames decoded ahead (" << (bytes >> 20) << " MiB)");
+  }
+  if (live_ && fps_ > 0 && ahead_.size() < folder_->size()) {
+    PT_WARN(name() << ": " << folder_->size() - ahead_.size() << " of " << folder_->size()
+                   << " frames are past the decode-ahead budget (" << (preload_bytes_ >> 20)
+                   << " MiB) and are decoded when due, which can hold the stream up");
   }
   position_ = 0;
   next_due_ns_ = monotonic_now_ns();

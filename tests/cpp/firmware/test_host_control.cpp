@@ -2,6 +2,7 @@
 // HMAC authenticator: accepted, tampered, replayed, unpaired, time sync.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <thread>
 
 #include "host_control.h"
@@ -132,6 +133,34 @@ TEST(HostControl, TimeSyncIsAnsweredAndUnpairedModulesRefuseChanges) {
     }
   }
   EXPECT_TRUE(answered);
+}
+
+TEST(HostControl, DepthGridKeepsTheWireStepsAndTurnsBadSamplesIntoHoles) {
+  wire::Surface in;
+  in.kind = wire::Surface::Kind::kDepthGrid;
+  in.cols = 3;
+  in.rows = 2;
+  in.image_w = 640;
+  in.image_h = 360;
+  // Depths as the codec decodes them (multiples of 1/4096 m), then what a sender
+  // may still hand over in process: NaN, negative, beyond the 16 m range.
+  in.depth_m = {1.25f, 0.000244140625f, 15.999755859375f, std::nanf(""), -0.5f, 40.0f};
+  Surface out;
+  std::string err;
+  ASSERT_TRUE(surface_from_wire(in, &out, &err)) << err;
+  ASSERT_TRUE(out.depth);
+  EXPECT_EQ(out.depth->width, 3);
+  EXPECT_EQ(out.depth->height, 2);
+  EXPECT_EQ(out.depth->at(0, 0), 1.25f);  // exact, not rounded
+  EXPECT_EQ(out.depth->at(1, 0), 0.000244140625f);
+  EXPECT_EQ(out.depth->at(2, 0), 15.999755859375f);
+  EXPECT_EQ(out.depth->at(0, 1), 0.0f);  // NaN: no depth
+  EXPECT_EQ(out.depth->at(1, 1), 0.0f);  // negative: no depth
+  EXPECT_EQ(out.depth->at(2, 1), 0.0f);  // beyond the 16 m range: no depth
+
+  in.depth_m.pop_back();  // 5 samples for a 3 x 2 grid
+  EXPECT_FALSE(surface_from_wire(in, &out, &err));
+  EXPECT_NE(err.find("does not match"), std::string::npos) << err;
 }
 
 TEST(HostControl, KeyFiles) {

@@ -32,13 +32,14 @@ Detection det_at(const Eigen::Vector3d& p) {
 }
 
 // Depth map of a plane (z per pixel, metres) on a w x h grid registered to the
-// IR image, optionally a step of `step_m` for x >= step_x.
-std::shared_ptr<DepthMap> plane_depth(const Plane& plane, int step_x = 10000, double step_m = 0,
+// IR image, optionally a depth step of `jump_m` for x >= step_x.
+std::shared_ptr<DepthMap> plane_depth(const Plane& plane, int step_x = 10000, double jump_m = 0,
                                       int w = 160, int h = 90) {
   auto map = std::make_shared<DepthMap>();
   map->width = w;  // default: a quarter of the IR resolution, as the phone's depth map
   map->height = h;
-  map->z_m.resize(static_cast<std::size_t>(w) * h);
+  map->step_m = 1.0f / 16384;  // 0.06 mm steps, 4 m range: well below the fit tolerances
+  map->z_steps.resize(static_cast<std::size_t>(w) * h);
   const double sx = 640.0 / w, sy = 360.0 / h;  // IR pixels per depth pixel
   for (int y = 0; y < h; ++y) {
     for (int x = 0; x < w; ++x) {
@@ -46,8 +47,8 @@ std::shared_ptr<DepthMap> plane_depth(const Plane& plane, int step_x = 10000, do
       EXPECT_TRUE(kCam.undistort({(x + 0.5) * sx - 0.5, (y + 0.5) * sy - 0.5}, &xy));
       const Eigen::Vector3d ray(xy.x(), xy.y(), 1.0);
       const double s = plane.d / plane.n.dot(ray);
-      map->z_m[static_cast<std::size_t>(y) * w + x] =
-          static_cast<float>(s + (x >= step_x ? step_m : 0.0));
+      map->z_steps[static_cast<std::size_t>(y) * w + x] =
+          static_cast<uint16_t>(std::lround((s + (x >= step_x ? jump_m : 0.0)) / map->step_m));
     }
   }
   return map;
@@ -146,7 +147,7 @@ TEST(Lifter, DepthHolesFallBackToThePlaneAndEdgesAreFlagged) {
   const int cx = static_cast<int>(std::floor((d.u_px + 0.5) / 4 - 0.5));
   const int cy = static_cast<int>(std::floor((d.v_px + 0.5) / 4 - 0.5));
   for (int y = cy - 1; y <= cy + 2; ++y) {
-    for (int x = cx - 1; x <= cx + 2; ++x) holed->z_m[y * 160 + x] = 0;
+    for (int x = cx - 1; x <= cx + 2; ++x) holed->z_steps[y * 160 + x] = 0;
   }
   Surface s;
   s.depth = holed;
