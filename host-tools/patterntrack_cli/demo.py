@@ -733,7 +733,6 @@ class Demo:
             self.args.jobs,
             label=f"rendering IR frames ({self.n} modules, {self.args.seconds:g} s)",
         )
-        # truth per module frame
         # Truth per module frame, from each frame's metadata alone (no image decoding).
         truth = {}
         for m, folder in streams.items():

@@ -1,4 +1,4 @@
-"""A small progress bar for long work, drawn on stderr.
+"""A small progress bar for long work, drawn on stderr (or a stream given).
 
 On a terminal it redraws one line; otherwise (logs, pipes, tests) it prints nothing
 until the end, then one summary line, so captured output stays readable.

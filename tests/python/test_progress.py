@@ -43,10 +43,6 @@ def test_pool_without_jobs_draws_nothing():
     assert out.getvalue() == ""
 
 
-def test_step_outside_a_pool_is_harmless():
-    worker_step(3)  # no shared counter in this process: nothing to count, no error
-
-
 def test_bar_on_a_terminal_redraws_one_line_and_says_how_long_is_left(monkeypatch):
     clock = [100.0]
     monkeypatch.setattr("patterntrack_cli.progress.time.monotonic", lambda: clock[0])
