@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
 import os
 import queue
 import secrets
@@ -185,10 +184,6 @@ def render_all(jobs: list[dict], workers: int, label: str | None = None) -> None
     """Renders the jobs' capture folders over `workers` processes, the longest first;
     with a label, a bar of the frames rendered (on stdout, with the demo's output)."""
     jobs = sorted(jobs, key=lambda j: -len(j["captures"]))
-    if label is None:
-        with mp.get_context("fork").Pool(max(1, min(workers, len(jobs)))) as pool:
-            pool.map(render_stream, jobs, chunksize=1)
-        return
     total = sum(len(j["captures"]) for j in jobs)
     map_with_progress(render_stream, jobs, workers, total, label, stream=sys.stdout)
 
@@ -293,13 +288,12 @@ class Host:
         self.sock.settimeout(RECEIVE_WAKE_S)
         while self.receiving:
             try:
-                data, ancillary, _, addr = self.sock.recvmsg(65536, self.udp.DROPS_CMSG_BYTES)
+                data, addr, drops = self.udp.receive_counting_drops(self.sock, 65536)
             except socket.timeout:
                 continue
             except OSError:  # the socket was closed under the thread
                 return
             t_rx = time.monotonic_ns()
-            drops = self.udp.socket_drops_in(ancillary)
             if drops is not None:
                 self.socket_drops = drops
             self.received.put((data, addr, t_rx))

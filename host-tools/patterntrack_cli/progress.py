@@ -11,6 +11,7 @@ import multiprocessing as mp
 import sys
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 
 
 class Progress:
@@ -79,25 +80,28 @@ def map_with_progress(
     jobs: list,
     workers: int,
     total: int,
-    label: str,
+    label: str | None,
     initializer: Callable[[], None] | None = None,
     stream=None,
 ) -> list:
     """fn over jobs in a pool of `workers` processes (each first runs initializer), in
     order, with a bar of `total` units that the workers report with worker_step (on
-    stream, default stderr)."""
+    stream, default stderr); label None: no bar."""
     if not jobs:
         return []
     ctx = mp.get_context("fork" if sys.platform != "win32" else "spawn")
     counter = ctx.Value("i", 0)
     with (
-        Progress(total, label, stream) as bar,
+        Progress(total, label, stream) if label is not None else nullcontext() as bar,
         ctx.Pool(
-            min(workers, len(jobs)), initializer=_init_worker, initargs=(counter, initializer)
+            max(1, min(workers, len(jobs))),
+            initializer=_init_worker,
+            initargs=(counter, initializer),
         ) as pool,
     ):
         pending = pool.map_async(fn, jobs, chunksize=1)
         while not pending.ready():
             pending.wait(0.2)
-            bar.step(counter.value - bar.done)
+            if bar is not None:
+                bar.step(counter.value - bar.done)
         return pending.get()

@@ -140,6 +140,16 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
     const double dt = timestamp - last_time_;
     const Rigid pred = predict(dt);
     PoseEstimate e = est_.refine_from(points, pred, opt_.track_tolerance);
+    // p becomes the frame's answer: into the track, its roll twin weighed.
+    auto take = [&](PoseEstimate p) {
+      const bool fresh = accept(p, timestamp);
+      weigh_twin(points, p, timestamp, dt, fresh);
+      return p;
+    };
+    // f explains the dots better than the track's fit by research_margin (summed cost).
+    auto beats_track = [&](const PoseEstimate& f) {
+      return static_cast<double>(n) * (e.cost - f.cost) > opt_.research_margin;
+    };
     if (e.ok && e.inliers >= opt_.min_track_fraction * n &&
         passes_gate(e.T_viewer_projector, pred, dt)) {
       const bool poor_fit = e.cost > opt_.research_cost;
@@ -149,16 +159,10 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
         // enough. A poor fit may be anything, so it gets the full search.
         PoseEstimate f =
             poor_fit ? est_.estimate(points) : est_.relabellings_of(points, e.T_viewer_projector);
-        if (f.ok && static_cast<double>(n) * (e.cost - f.cost) > opt_.research_margin) {
-          const bool fresh = accept(f, timestamp);
-          weigh_twin(points, f, timestamp, dt, fresh);
-          return f;
-        }
+        if (f.ok && beats_track(f)) return take(std::move(f));
       }
       e.source = "track";
-      const bool fresh = accept(e, timestamp);
-      weigh_twin(points, e, timestamp, dt, fresh);
-      return e;
+      return take(std::move(e));
     }
     // A weak fit near the prediction (part of the pattern hidden, doubled or off the
     // surface) is weighed by the fast search pass alone: a pose it finds within the gate
@@ -169,11 +173,9 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
     PoseEstimate f = est_.estimate(points, !weak);
     last_search_ = timestamp;
     const bool chosen = f.ok && choose_against_prior(f, pred, dt, n);
-    if (weak && !(chosen && static_cast<double>(n) * (e.cost - f.cost) > opt_.research_margin)) {
+    if (weak && !(chosen && beats_track(f))) {
       e.source = "track";
-      const bool fresh = accept(e, timestamp);
-      weigh_twin(points, e, timestamp, dt, fresh);
-      return e;
+      return take(std::move(e));
     }
     if (!f.ok) return f;
     if (!chosen) {
@@ -188,9 +190,7 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
       none.cpu_time_s = f.cpu_time_s;
       return none;
     }
-    const bool fresh = accept(f, timestamp);
-    weigh_twin(points, f, timestamp, dt, fresh);
-    return f;
+    return take(std::move(f));
   }
   PoseEstimate f = est_.estimate(points);
   last_search_ = timestamp;

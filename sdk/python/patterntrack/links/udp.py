@@ -39,13 +39,15 @@ def count_socket_drops(sock: socket.socket) -> bool:
     return True
 
 
-def socket_drops_in(ancillary: list) -> int | None:
-    """The socket's drop count carried by one datagram's ancillary data (recvmsg with
-    DROPS_CMSG_BYTES of room), None when the datagram carries none (nothing dropped)."""
+def receive_counting_drops(sock: socket.socket, max_bytes: int) -> tuple[bytes, Any, int | None]:
+    """One datagram from sock: (its bytes, the sender's address, the socket's count of
+    datagrams dropped while full, or None when the datagram carries no count, i.e.
+    nothing was dropped). Raises what recvmsg raises (timeouts, a closed socket)."""
+    data, ancillary, _, addr = sock.recvmsg(max_bytes, DROPS_CMSG_BYTES)
     for level, kind, value in ancillary:
         if level == socket.SOL_SOCKET and kind == SO_RXQ_OVFL and len(value) >= 4:
-            return int.from_bytes(value[:4], sys.byteorder)
-    return None
+            return data, addr, int.from_bytes(value[:4], sys.byteorder)
+    return data, addr, None
 
 
 class UdpLink(Link):
@@ -98,16 +100,13 @@ class UdpLink(Link):
             return out
         while True:
             try:
-                data, ancillary, _, addr = self._sock.recvmsg(
-                    wire.MAX_MESSAGE_BYTES + 1, DROPS_CMSG_BYTES
-                )
+                data, addr, drops = receive_counting_drops(self._sock, wire.MAX_MESSAGE_BYTES + 1)
             except BlockingIOError:
                 return out
             except ConnectionRefusedError:  # ICMP from an earlier send to a gone module
                 self.stats["refused"] += 1
                 continue
             out.append((data, addr, time.monotonic_ns()))
-            drops = socket_drops_in(ancillary)
             if drops is not None:
                 self.stats["socket_drops"] = drops
 
