@@ -91,17 +91,26 @@ def map_with_progress(
         return []
     ctx = mp.get_context("fork" if sys.platform != "win32" else "spawn")
     counter = ctx.Value("i", 0)
-    with (
-        Progress(total, label, stream) if label is not None else nullcontext() as bar,
-        ctx.Pool(
+    with Progress(total, label, stream) if label is not None else nullcontext() as bar:
+        pool = ctx.Pool(
             max(1, min(workers, len(jobs))),
             initializer=_init_worker,
             initargs=(counter, initializer),
-        ) as pool,
-    ):
-        pending = pool.map_async(fn, jobs, chunksize=1)
-        while not pending.ready():
-            pending.wait(0.2)
-            if bar is not None:
-                bar.step(counter.value - bar.done)
-        return pending.get()
+        )
+        try:
+            pending = pool.map_async(fn, jobs, chunksize=1)
+            while not pending.ready():
+                pending.wait(0.2)
+                if bar is not None:
+                    bar.step(counter.value - bar.done)
+            results = pending.get()
+        except BaseException:
+            pool.terminate()  # a failed job or Ctrl-C: stop the other workers now
+            pool.join()
+            raise
+        # Done: the workers leave on their own. (Leaving the pool's `with` would
+        # terminate them with SIGTERM, which a worker's own handler may turn into an
+        # exit that waits on a lock another worker held.)
+        pool.close()
+        pool.join()
+        return results
