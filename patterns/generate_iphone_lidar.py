@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Writes patterns/iphone-lidar.json, the dot-pattern model of Apple's rear LiDAR.
 
-The numbers are the published estimates (PatternTrack, CHI '25; see PATTERN.md in
-the design docs). Every figure lives in PARAMETERS below and is copied into the
-output file, so a refined model is a new data file, not a code change.
+The numbers are the published estimates (PatternTrack, CHI '25; see docs/pattern.md).
+Every figure lives in PARAMETERS below and is copied into the output file, so a
+refined model is a new data file, not a code change.
 
 Geometry, in "pitch units" on an image plane in front of the emitter:
   x = (x0 + step_x * mx + c + 0.5 * [r even]) * dx

@@ -104,7 +104,7 @@ ov5647_pupil_d = 1.24;          // 3.60 mm at f/2.9
 ov5647_pupil_depth = 1.0;
 imx296_pupil_d = 5.0;           // 6 mm at f/1.2
 imx296_pupil_depth = 10.0;
-lidar_half_field_deg = 27.5;    // half of the ~55 deg pattern field (PATTERN.md)
+lidar_half_field_deg = 27.5;    // half of the ~55 deg pattern field (docs/pattern.md)
 
 // Camera holder (print frame: lens axis at X = Y = 0, Z = 0 on the clip's back plate).
 fpc_relief = 5.0;               // slot in the holder plate over the connector edge of the board

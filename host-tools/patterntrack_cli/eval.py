@@ -285,7 +285,7 @@ def summarize(records: list[dict]) -> dict:
         "ang_deg_mean": stat(ang, np.mean),
         "ang_deg_sd": stat(ang, np.std),
         "ang_deg_median": stat(ang, np.median),
-        # estimates that took the pattern's near-180-degree roll twin (PATTERN.md)
+        # estimates that took the pattern's near-180-degree roll twin (docs/pattern.md)
         "roll_twin": float(np.mean(ang > 90.0)) if len(ang) else math.nan,
     }
 
@@ -341,7 +341,7 @@ def markdown_table(records: list[dict], cells, meta: dict) -> str:
         "",
         "Mean ± SD (and median) over the frames with an estimate; shares over all frames. "
         "*Roll twin*: share of estimates with an angular error above 90 deg, i.e. the "
-        "pattern's near-180-degree roll twin (PATTERN.md) was taken for the pose.",
+        "pattern's near-180-degree roll twin (docs/pattern.md) was taken for the pose.",
         "",
         "By surface:",
         "",

@@ -1,5 +1,5 @@
 """patterntrackd end to end on simulator capture folders: the command line of
-DESIGN.md, the jsonl and UDP links, and the faults that must not crash it.
+docs/design.md, the jsonl and UDP links, and the faults that must not crash it.
 
 The simulator stands in for the camera and the scene here (no Pi, no phone)."""
 

@@ -30,7 +30,7 @@ PHONES = {
     "iphone-13-pro": (71.5, 146.7, 7.65),
     "iphone-14-pro-max": (77.6, 160.7, 7.85),
 }
-LIDAR_HALF_FIELD_DEG = 27.5  # half of the ~55 deg pattern field (PATTERN.md)
+LIDAR_HALF_FIELD_DEG = 27.5  # half of the ~55 deg pattern field (docs/pattern.md)
 
 # name -> (scad file, defines, (min extent xyz), (max extent xyz))
 PARTS: dict[str, tuple[str, dict[str, str], tuple, tuple]] = {}

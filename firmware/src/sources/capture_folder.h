@@ -1,4 +1,4 @@
-// CaptureFolder: reads the capture-folder format of ../shared/DESIGN.md.
+// CaptureFolder: reads the capture-folder format of docs/design.md.
 //
 //   camera.json              intrinsics (pt::CameraModel)
 //   frames/NNNNNN.png        8- or 16-bit mono IR frame (the only required file per frame)

@@ -1,5 +1,5 @@
 """Capture folders: one on-disk format for the simulator, recorder, replayer and
-the firmware's file source (DESIGN.md, "Capture folder").
+the firmware's file source (docs/design.md, "Capture folder").
 
 Layout
 ------

@@ -1,7 +1,7 @@
 if(TARGET pt_firmware)
   find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
   pt_add_gtest(test_firmware
-    SOURCES test_camera_model.cpp test_capture_folder.cpp test_detector.cpp test_lifter.cpp
+    SOURCES test_capture_folder.cpp test_detector.cpp test_lifter.cpp
             test_slot_clock.cpp test_links.cpp test_config.cpp test_host_control.cpp
             test_hardware_sources.cpp
     LIBS pt_firmware ${OpenCV_LIBS})

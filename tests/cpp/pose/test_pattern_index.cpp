@@ -65,7 +65,7 @@ TEST(PatternIndex, RollTwinLandsEveryDotOnADot) {
     EXPECT_EQ(idx.twin_dot(j), id) << "twin of the twin of dot " << id;
     worst = std::max(worst, angle(M * idx.ray(id), idx.ray(j)));
   }
-  // PATTERN.md's model: the turned phase lands every dot within ~0.1 pitch, while
+  // docs/pattern.md (phase versus turn): the turned phase lands every dot within ~0.1 pitch, while
   // the shift that suits most dots (0.3 pitch) leaves a quarter of them in the gaps.
   EXPECT_LT(worst, 0.15 * idx.pitch());
 }

@@ -44,7 +44,7 @@ void track_slowly(Tracker& trk, std::mt19937& rng, int n) {
 }
 
 // A narrow view of a far pattern: about 20 noisy dots, where one frame often
-// cannot tell the pose from its near-180-degree roll twin (PATTERN.md). The
+// cannot tell the pose from its near-180-degree roll twin (docs/pattern.md). The
 // projector at x metres (y 0.05, z 0.3) aims at the wall 2.2 m away, rolling.
 Scene narrow_far_view(std::mt19937& rng, double x, double t) {
   SceneOptions narrow;

@@ -17,7 +17,7 @@
 // centres at integers: (0, 0) is the centre of the top-left pixel, as in OpenCV.
 // "Normalised" coordinates are (X/Z, Y/Z) of the undistorted pinhole image.
 //
-// Loaded from camera.json of a capture folder (../shared/DESIGN.md):
+// Loaded from camera.json of a capture folder (docs/design.md):
 //   {"width","height","fx","fy","cx","cy","model": "pinhole"|"fisheye", "dist": [...]}
 // Any problem throws CameraModelError naming the origin.
 #pragma once

@@ -18,7 +18,7 @@ small misalignment.
    splat it into the IR image (z-buffer, footprint = local sample spacing) and
    write Z (mm along the IR optical axis) as uint16, 0 = no depth.
 
-The output is at the IR frame's resolution (as DESIGN.md's capture folder
+The output is at the IR frame's resolution (as docs/design.md's capture folder
 specifies: frames/N.depth.png registered to the IR frame). IR pixels outside the
 phone camera's field stay 0.
 """

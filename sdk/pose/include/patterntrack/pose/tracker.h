@@ -24,7 +24,7 @@
 // increase resets the tracker.
 //
 // The near-180-degree roll twin fits almost every single frame as well as the
-// truth (PATTERN.md), and it moves consistently, so neither the prior nor the
+// truth (docs/pattern.md), and it moves consistently, so neither the prior nor the
 // gate separates them. The tracker therefore refines the twin of each frame's
 // measurement and sums the refined costs of both over time; when the twin
 // explains the dots better by twin_switch (whitened sigma^2, summed over dots
