@@ -22,6 +22,7 @@ add_library(pt_firmware STATIC
   src/config.cpp
   src/slot_clock.cpp
   src/pipeline.cpp
+  src/auth_counter.cpp
   src/host_control.cpp
   src/daemon.cpp
   src/links/transports.cpp

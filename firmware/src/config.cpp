@@ -1,16 +1,243 @@
 #include "config.h"
 
+#include <cctype>
 #include <cmath>
 #include <fstream>
 #include <limits>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
+#include <utility>
+#include <variant>
 
 namespace pt::fw {
 namespace {
 
 using nlohmann::json;
+
+// One key of a section whose values live in struct S. The default is the
+// member's value in a default-constructed S. Numbers are checked against
+// [lo, hi] in the file's unit; the member holds value * scale (microseconds in
+// the file, nanoseconds in memory). `choices` ("a|b") limits a string.
+template <typename S>
+struct Field {
+  using Member = std::variant<int S::*, uint32_t S::*, uint64_t S::*, int64_t S::*, double S::*,
+                              bool S::*, std::string S::*>;
+  const char* key;
+  Member member;
+  double lo;
+  double hi;
+  const char* help;
+  double scale = 1;
+  const char* choices = nullptr;
+};
+
+// A key read by hand (an enum or an object); its row documents it.
+struct CustomKey {
+  const char* key;
+  const char* default_text;
+  const char* limits;
+  const char* help;
+};
+
+constexpr double kBig = 1e18;
+
+const std::vector<Field<DaemonConfig>>& top_fields() {
+  using C = DaemonConfig;
+  static const std::vector<Field<C>> f = {
+      {"module_id", &C::module_id, 0, 1.8e19,
+       "0: from the SoC serial (`/proc/device-tree/serial-number`), else `/etc/machine-id`"},
+      {"status_period_ms", &C::status_period_ms, 0, 3.6e6, "Status message period (0 = none)"},
+      {"max_dots", &C::max_dots, 1, static_cast<double>(wire::kMaxDots),
+       "dots per frame on the wire (the strongest are kept; `kFrameDotsTruncated`); at most "
+       "the wire's maximum"},
+      {"dark_frame", &C::dark_frame, 0, 0,
+       "PNG taken with no peer emitting, subtracted before detection"},
+      {"key_file", &C::key_file, 0, 0,
+       "32-byte pairing key (raw or 64 hex digits); without it host changes are refused"},
+      {"counter_file", &C::counter_file, 0, 0,
+       "last accepted auth counter, made durable before a host change is acked (replay "
+       "protection across restarts); unreadable: the daemon does not start (see "
+       "`--reset-auth-counter`)"},
+  };
+  return f;
+}
+const CustomKey kLogLevel{"log_level", "\"info\"", "error | warn | info | debug",
+                          "least severe message logged"};
+
+const std::vector<Field<CameraSourceConfig>>& camera_fields() {
+  using C = CameraSourceConfig;
+  static const std::vector<Field<C>> f = {
+      {"camera_file", &C::camera_file, 0, 0,
+       "intrinsics (camera.json format) for the libcamera source"},
+      {"sensor", &C::sensor, 0, 0, "reported in DeviceInfo; imx296 takes the GPIO trigger", 1,
+       "ov5647|imx296"},
+      {"width", &C::width, 16, 4096, "stream width (must match camera.json)"},
+      {"height", &C::height, 16, 4096, "stream height (must match camera.json)"},
+      {"exposure_us", &C::exposure_us, 1, 1e6, "manual exposure, us"},
+      {"analogue_gain", &C::analogue_gain, 1, 64, "manual analogue gain"},
+      {"frame_duration_us", &C::frame_duration_us, 1000, 1e7, "fixed frame duration, us"},
+      {"timeout_ms", &C::timeout_ms, 50, 60000, "no frame this long: log and restart the camera"},
+      {"buffers", &C::buffers, 2, 64,
+       "dma-buf buffers: the frames a late daemon can still take (a 640 x 360 raw frame is "
+       "288 KiB of CMA memory)"},
+  };
+  return f;
+}
+
+const std::vector<Field<FileSourceConfig>>& file_fields() {
+  using C = FileSourceConfig;
+  static const std::vector<Field<C>> f = {
+      {"fps", &C::fps, 0, 1000, "capture-folder pacing (0 = as fast as possible)"},
+      {"loop", &C::loop, 0, 0, "play the folder again and again (never with `--once`)"},
+  };
+  return f;
+}
+
+const std::vector<Field<SimSourceConfig>>& sim_fields() {
+  using C = SimSourceConfig;
+  static const std::vector<Field<C>> f = {
+      {"dir", &C::dir, 0, 0, "capture folder of the `sim` source (`sim:DIR` wins)"},
+      {"fps", &C::fps, 0, 1000, "real-time rate of the `sim` source (0: as fast as taken)"},
+      {"start_with_schedule", &C::start_with_schedule, 0, 0,
+       "paced: stream from the superframe start of the host's first slot schedule"},
+  };
+  return f;
+}
+
+const std::vector<Field<DetectorParams>>& detector_fields() {
+  using C = DetectorParams;
+  static const std::vector<Field<C>> f = {
+      {"tile_px", &C::tile_px, 8, 1024, "noise-statistics tile, pixels"},
+      {"smooth", &C::smooth, 0, 3, "3 binomial 3x3, 1 box 3x3, 2 box 5x5, 0 none"},
+      {"background_radius", &C::background_radius, 1, 15,
+       "half-size of the opening square (> dot radius), pixels"},
+      {"background_smooth", &C::background_smooth, 0, 15,
+       "box radius smoothing the opening (less background noise; +0.3-0.5 ms per frame here "
+       "for ~+0.3 % recall at equal precision)"},
+      {"threshold_sigma", &C::threshold_sigma, 0.5, 100,
+       "threshold over the background in residual-noise sigmas"},
+      {"threshold_dn", &C::threshold_dn, 0, 255,
+       "> 0: fixed threshold over the background (8-bit DN) instead of sigmas; the host's "
+       "Config sets it"},
+      {"min_peak_snr", &C::min_peak_snr, 0, 1000, "extra cut on peak / noise"},
+      {"min_area_px", &C::min_area_px, 1, 1e6, "smallest blob area, pixels"},
+      {"max_area_px", &C::max_area_px, 1, 1e6, "largest blob area, pixels (>= min_area_px)"},
+      {"max_eccentricity", &C::max_eccentricity, 0.01, 1,
+       "from second moments, blobs of 6 px and more"},
+      {"noise_floor_dn", &C::noise_floor_dn, 0.01, 255,
+       "lower bound of the noise estimate (8-bit DN)"},
+  };
+  return f;
+}
+
+const std::vector<Field<LifterParams>>& lifter_fields() {
+  using C = LifterParams;
+  static const std::vector<Field<C>> f = {
+      {"depth_window", &C::depth_window, 1, 8, "half-size of the depth window (depth pixels)"},
+      {"min_depth_samples", &C::min_depth_samples, 3, 289, "fewer valid depth pixels: a hole"},
+      {"edge_tolerance_m", &C::edge_tolerance_m, 1e-4, 10,
+       "depth-edge test: fit residual in depth above (abs + rel x depth) / 2; abs part, m"},
+      {"edge_tolerance_rel", &C::edge_tolerance_rel, 0, 1, "relative part of the edge test"},
+      {"max_range_m", &C::max_range_m, 0.01, 1000, "farther intersections are rejected, m"},
+  };
+  return f;
+}
+const CustomKey kPlane{"lifter.plane", "none", "|n| > 0",
+                       "`{\"n\": [nx,ny,nz], \"d\": d}` fixed surface until the host sends one"};
+
+const std::vector<Field<LinkParams>>& link_fields() {
+  using C = LinkParams;
+  static const std::vector<Field<C>> f = {
+      {"queue_messages", &C::queue_messages, 1, 1024, "bounded queue (drop oldest), messages"},
+      {"reconnect_ms", &C::reconnect_ms, 10, 60000,
+       "reopen period while the device or host is away"},
+      {"write_timeout_ms", &C::write_timeout_ms, 1, 60000,
+       "a write blocked this long fails (host not reading)"},
+      {"hid_report_bytes", &C::hid_report_bytes, 64, 1024,
+       "64 (full speed) or 1024 (high speed), must match the gadget"},
+  };
+  return f;
+}
+
+const CustomKey kSlotMode{"slot_clock.mode", "\"off\"", "off | phase_lock | trigger",
+                          "`phase_lock` (OV5647), `trigger` (IMX296 + GPIO)"};
+const std::vector<Field<SlotSchedule>>& schedule_fields() {
+  using C = SlotSchedule;
+  static const std::vector<Field<C>> f = {
+      {"slot_count", &C::slot_count, 0, static_cast<double>(wire::kMaxSlots),
+       "slots per superframe, until the host sends a schedule (0: none)"},
+      {"slot_duration_us", &C::slot_duration_ns, 0, 1e7, "slot length, us (0: no schedule)", 1e3},
+      {"capture_slot", &C::capture_slot, 0, static_cast<double>(wire::kMaxSlots - 1),
+       "the slot this module captures in (< slot_count)"},
+      {"superframe_start_ns", &C::superframe_start_ns, -kBig, kBig,
+       "a superframe start on the module clock, ns"},
+  };
+  return f;
+}
+const std::vector<Field<SlotClockConfig>>& slot_clock_fields() {
+  using C = SlotClockConfig;
+  static const std::vector<Field<C>> f = {
+      {"control_delay_frames", &C::control_delay_frames, 0, 16,
+       "frames until a frame-duration request takes effect"},
+      {"deadband_us", &C::deadband_ns, 1, 1e6, "phase errors below this are not corrected, us",
+       1e3},
+      {"max_step_us", &C::max_step_ns, 100, 1e7, "largest one-shot lengthening, us", 1e3},
+      {"min_frame_us", &C::min_frame_ns, 1000, 1e7, "shortest frame the sensor can do, us", 1e3},
+      {"row_time_us", &C::row_time_ns, 0, 1000,
+       "rolling-shutter line time, us: the whole exposure window is centred in the slot", 1e3},
+      {"rows", &C::rows, 0, 8192, "rows read out (rolling shutter)"},
+      {"line_us", &C::line_ns, 0, 1000,
+       "frame durations are whole lines of this, us (requests rounded, remainder carried)", 1e3},
+      {"gpio_chip", &C::gpio_chip, 0, 0, "trigger output chip (trigger mode)"},
+      {"gpio_line", &C::gpio_line, -1, 4096, "trigger output line (trigger mode; -1 none)"},
+  };
+  return f;
+}
+
+std::string number_text(double v) {
+  std::ostringstream ss;
+  ss.precision(8);
+  ss << v;
+  return ss.str();
+}
+
+template <typename S>
+std::string default_text(const Field<S>& f) {
+  static const S defaults{};
+  return std::visit(
+      [&](auto m) -> std::string {
+        using T = std::decay_t<decltype(defaults.*m)>;
+        if constexpr (std::is_same_v<T, std::string>) {
+          return json(defaults.*m).dump();
+        } else if constexpr (std::is_same_v<T, bool>) {
+          return defaults.*m ? "true" : "false";
+        } else {
+          return number_text(static_cast<double>(defaults.*m) / f.scale);
+        }
+      },
+      f.member);
+}
+
+template <typename S>
+std::string limits_text(const Field<S>& f) {
+  if (f.choices) {
+    std::string c = f.choices;
+    std::string out;
+    for (char ch : c) out += ch == '|' ? std::string(" | ") : std::string(1, ch);
+    return out;
+  }
+  return std::visit(
+      [&](auto m) -> std::string {
+        using T = std::decay_t<decltype(std::declval<S>().*m)>;
+        if constexpr (std::is_same_v<T, std::string> || std::is_same_v<T, bool>) {
+          return "";
+        } else {
+          return number_text(f.lo) + " .. " + number_text(f.hi);
+        }
+      },
+      f.member);
+}
 
 // Reads one JSON object, checking types and rejecting keys nobody reads.
 class Section {
@@ -34,53 +261,143 @@ class Section {
     auto it = j_.find(k);
     return it == j_.end() ? nullptr : &*it;
   }
-  template <typename T>
-  void number(const std::string& k, T* out, double lo, double hi) {
-    const json* v = get(k);
-    if (!v) return;
-    if (!v->is_number()) fail(key(k), "must be a number");
-    const double d = v->get<double>();
-    if (!std::isfinite(d) || d < lo || d > hi) {
-      std::ostringstream ss;
-      ss << "must be in " << lo << " .. " << hi;
-      fail(key(k), ss.str());
+  // Every field of the table into *out.
+  template <typename S>
+  void read(const std::vector<Field<S>>& fields, S* out) {
+    for (const Field<S>& f : fields) {
+      const json* v = get(f.key);
+      if (!v) continue;
+      std::visit([&](auto m) { read_value(f, *v, &(out->*m)); }, f.member);
     }
-    if constexpr (std::is_integral_v<T>) {
-      if (!v->is_number_integer()) fail(key(k), "must be an integer");
-      *out = static_cast<T>(v->get<long long>());
-    } else {
-      *out = static_cast<T>(d);
-    }
-  }
-  void string(const std::string& k, std::string* out) {
-    const json* v = get(k);
-    if (!v) return;
-    if (!v->is_string()) fail(key(k), "must be a string");
-    *out = v->get<std::string>();
-  }
-  void boolean(const std::string& k, bool* out) {
-    const json* v = get(k);
-    if (!v) return;
-    if (!v->is_boolean()) fail(key(k), "must be true or false");
-    *out = v->get<bool>();
   }
   std::optional<Section> sub(const std::string& k) {
     const json* v = get(k);
     if (!v) return std::nullopt;
     return std::make_optional<Section>(*v, key(k), origin_);
   }
-  const std::string& origin() const { return origin_; }
 
  private:
+  template <typename S>
+  void read_value(const Field<S>& f, const json& v, std::string* out) {
+    if (!v.is_string()) fail(key(f.key), "must be a string");
+    *out = v.get<std::string>();
+    if (f.choices &&
+        ("|" + std::string(f.choices) + "|").find("|" + *out + "|") == std::string::npos) {
+      fail(key(f.key), "must be one of " + limits_text(f));
+    }
+  }
+  template <typename S>
+  void read_value(const Field<S>& f, const json& v, bool* out) {
+    if (!v.is_boolean()) fail(key(f.key), "must be true or false");
+    *out = v.get<bool>();
+  }
+  template <typename S, typename T>
+  void read_value(const Field<S>& f, const json& v, T* out) {
+    if (!v.is_number()) fail(key(f.key), "must be a number");
+    const double d = v.get<double>();
+    if (!std::isfinite(d) || d < f.lo || d > f.hi) {
+      fail(key(f.key), "must be in " + number_text(f.lo) + " .. " + number_text(f.hi));
+    }
+    if constexpr (std::is_integral_v<T>) {
+      if (f.scale != 1) {
+        *out = static_cast<T>(std::llround(d * f.scale));
+      } else if (!v.is_number_integer()) {
+        fail(key(f.key), "must be an integer");
+      } else if (v.is_number_unsigned()) {
+        *out = static_cast<T>(v.get<unsigned long long>());
+      } else {
+        *out = static_cast<T>(v.get<long long>());
+      }
+    } else {
+      *out = static_cast<T>(d * f.scale);
+    }
+  }
+
   const json& j_;
   std::string where_;
   std::string origin_;
   std::set<std::string> seen_;
 };
 
-constexpr double kBig = 1e15;
+template <typename S>
+void add_keys(const std::string& section, const std::vector<Field<S>>& fields,
+              std::vector<ConfigKey>* out) {
+  for (const Field<S>& f : fields) {
+    out->push_back(
+        {section.empty() ? f.key : section + "." + f.key, default_text(f), limits_text(f), f.help});
+  }
+}
+void add_key(const CustomKey& k, std::vector<ConfigKey>* out) {
+  out->push_back({k.key, k.default_text, k.limits, k.help});
+}
+
+// Limits of the fields applied to a struct that did not come from a file.
+template <typename S>
+bool check_limits(const std::string& section, const std::vector<Field<S>>& fields, const S& s,
+                  std::string* error) {
+  for (const Field<S>& f : fields) {
+    bool ok = true;
+    std::visit(
+        [&](auto m) {
+          using T = std::decay_t<decltype(s.*m)>;
+          if constexpr (!std::is_same_v<T, std::string> && !std::is_same_v<T, bool>) {
+            const double v = static_cast<double>(s.*m) / f.scale;
+            ok = std::isfinite(v) && v >= f.lo && v <= f.hi;
+          }
+        },
+        f.member);
+    if (!ok) {
+      *error = section + "." + f.key + " must be in " + limits_text(f);
+      return false;
+    }
+  }
+  return true;
+}
 
 }  // namespace
+
+std::vector<ConfigKey> config_keys() {
+  std::vector<ConfigKey> k;
+  add_keys("", top_fields(), &k);
+  add_key(kLogLevel, &k);
+  add_keys("camera", camera_fields(), &k);
+  add_keys("file", file_fields(), &k);
+  add_keys("sim", sim_fields(), &k);
+  add_keys("detector", detector_fields(), &k);
+  add_keys("lifter", lifter_fields(), &k);
+  add_key(kPlane, &k);
+  add_keys("link", link_fields(), &k);
+  add_key(kSlotMode, &k);
+  add_keys("slot_clock", schedule_fields(), &k);
+  add_keys("slot_clock", slot_clock_fields(), &k);
+  return k;
+}
+
+std::string config_table_markdown() {
+  auto cell = [](std::string s) {
+    if (s.empty()) return std::string();
+    return s.front() == '"' || std::isdigit(static_cast<unsigned char>(s.front())) ||
+                   s.front() == '-' || s == "true" || s == "false"
+               ? "`" + s + "`"
+               : s;
+  };
+  std::ostringstream out;
+  out << "| Key | Default | Limits | Meaning |\n|---|---|---|---|\n";
+  for (const ConfigKey& k : config_keys()) {
+    out << "| `" << k.key << "` | " << cell(k.default_text) << " | " << k.limits << " | " << k.help
+        << " |\n";
+  }
+  return out.str();
+}
+
+bool check_detector_params(const DetectorParams& p, std::string* error) {
+  if (!check_limits("detector", detector_fields(), p, error)) return false;
+  if (p.max_area_px < p.min_area_px) {
+    *error = "detector.max_area_px must not be below min_area_px";
+    return false;
+  }
+  return true;
+}
 
 DaemonConfig parse_config_text(const std::string& text, const std::string& origin) {
   json j;
@@ -91,90 +408,54 @@ DaemonConfig parse_config_text(const std::string& text, const std::string& origi
   }
   DaemonConfig c;
   Section top(j, "", origin);
-  top.number("module_id", &c.module_id, 0, 1.8e19);
-  if (const json* v = top.get("log_level")) {
+  top.read(top_fields(), &c);
+  if (const json* v = top.get(kLogLevel.key)) {
     if (!v->is_string() || !parse_log_level(v->get<std::string>(), &c.log_level)) {
-      top.fail("log_level", "must be \"error\", \"warn\", \"info\" or \"debug\"");
+      top.fail(kLogLevel.key, "must be \"error\", \"warn\", \"info\" or \"debug\"");
     }
   }
-  top.number("status_period_ms", &c.status_period_ms, 0, 3.6e6);
-  top.number("max_dots", &c.max_dots, 1, 1024);
-  top.string("dark_frame", &c.dark_frame);
-  top.string("key_file", &c.key_file);
-  top.string("counter_file", &c.counter_file);
   if (auto s = top.sub("camera")) {
-    s->string("camera_file", &c.camera.camera_file);
-    s->string("sensor", &c.camera.sensor);
-    if (c.camera.sensor != "ov5647" && c.camera.sensor != "imx296") {
-      s->fail(s->key("sensor"), "must be \"ov5647\" or \"imx296\"");
-    }
-    s->number("width", &c.camera.width, 16, 4096);
-    s->number("height", &c.camera.height, 16, 4096);
-    s->number("exposure_us", &c.camera.exposure_us, 1, 1e6);
-    s->number("analogue_gain", &c.camera.analogue_gain, 1, 64);
-    s->number("frame_duration_us", &c.camera.frame_duration_us, 1000, 1e7);
-    s->number("timeout_ms", &c.camera.timeout_ms, 50, 60000);
-    s->number("buffers", &c.camera.buffers, 2, 64);
+    s->read(camera_fields(), &c.camera);
     s->done();
   }
   if (auto s = top.sub("file")) {
-    s->number("fps", &c.file.fps, 0, 1000);
-    s->boolean("loop", &c.file.loop);
+    s->read(file_fields(), &c.file);
     s->done();
   }
   if (auto s = top.sub("sim")) {
-    s->string("dir", &c.sim.dir);
-    s->number("fps", &c.sim.fps, 0, 1000);
-    s->boolean("start_with_schedule", &c.sim.start_with_schedule);
+    s->read(sim_fields(), &c.sim);
     s->done();
   }
   if (auto s = top.sub("detector")) {
-    DetectorParams& d = c.detector;
-    s->number("tile_px", &d.tile_px, 8, 1024);
-    s->number("smooth", &d.smooth, 0, 3);
-    s->number("background_radius", &d.background_radius, 1, 15);
-    s->number("background_smooth", &d.background_smooth, 0, 15);
-    s->number("threshold_sigma", &d.threshold_sigma, 0.5, 100);
-    s->number("threshold_dn", &d.threshold_dn, 0, 255);
-    s->number("min_peak_snr", &d.min_peak_snr, 0, 1000);
-    s->number("min_area_px", &d.min_area_px, 1, 1e6);
-    s->number("max_area_px", &d.max_area_px, 1, 1e6);
-    s->number("max_eccentricity", &d.max_eccentricity, 0.01, 1);
-    s->number("noise_floor_dn", &d.noise_floor_dn, 0.01, 255);
-    if (d.max_area_px < d.min_area_px) s->fail(s->key("max_area_px"), "below min_area_px");
+    s->read(detector_fields(), &c.detector);
+    if (c.detector.max_area_px < c.detector.min_area_px) {
+      s->fail(s->key("max_area_px"), "below min_area_px");
+    }
     s->done();
   }
   if (auto s = top.sub("lifter")) {
-    LifterParams& l = c.lifter;
-    s->number("depth_window", &l.depth_window, 1, 8);
-    s->number("min_depth_samples", &l.min_depth_samples, 3, 289);
-    s->number("edge_tolerance_m", &l.edge_tolerance_m, 1e-4, 10);
-    s->number("edge_tolerance_rel", &l.edge_tolerance_rel, 0, 1);
-    s->number("max_range_m", &l.max_range_m, 0.01, 1000);
+    s->read(lifter_fields(), &c.lifter);
     if (auto p = s->sub("plane")) {
       Plane plane;
       const json* n = p->get("n");
       const json* d = p->get("d");
       if (!n || !n->is_array() || n->size() != 3 || !d || !d->is_number()) {
-        p->fail(s->key("plane"), "expected {\"n\": [nx, ny, nz], \"d\": d}");
+        p->fail(kPlane.key, "expected {\"n\": [nx, ny, nz], \"d\": d}");
       }
       for (int i = 0; i < 3; ++i) {
-        if (!(*n)[i].is_number()) p->fail(s->key("plane.n"), "must hold numbers");
+        if (!(*n)[i].is_number()) p->fail(std::string(kPlane.key) + ".n", "must hold numbers");
         plane.n[i] = (*n)[i].get<double>();
       }
       plane.d = d->get<double>();
       std::string err;
-      if (!normalise_plane(&plane, &err)) p->fail(s->key("plane"), err);
+      if (!normalise_plane(&plane, &err)) p->fail(kPlane.key, err);
       c.plane = plane;
       p->done();
     }
     s->done();
   }
   if (auto s = top.sub("link")) {
-    s->number("queue_messages", &c.link.queue_messages, 1, 1024);
-    s->number("reconnect_ms", &c.link.reconnect_ms, 10, 60000);
-    s->number("write_timeout_ms", &c.link.write_timeout_ms, 1, 60000);
-    s->number("hid_report_bytes", &c.link.hid_report_bytes, 8, 1024);
+    s->read(link_fields(), &c.link);
     if (c.link.hid_report_bytes != 64 && c.link.hid_report_bytes != 1024) {
       s->fail(s->key("hid_report_bytes"), "must be 64 or 1024");
     }
@@ -182,38 +463,19 @@ DaemonConfig parse_config_text(const std::string& text, const std::string& origi
   }
   if (auto s = top.sub("slot_clock")) {
     SlotClockConfig& sc = c.slot;
-    std::string mode = "off";
-    s->string("mode", &mode);
-    if (mode == "off")
-      sc.mode = SlotMode::kOff;
-    else if (mode == "phase_lock")
-      sc.mode = SlotMode::kPhaseLock;
-    else if (mode == "trigger")
-      sc.mode = SlotMode::kTrigger;
-    else
-      s->fail(s->key("mode"), "must be \"off\", \"phase_lock\" or \"trigger\"");
-    double slot_us = 0, deadband_us = 150, max_step_us = 20000, min_frame_us = 16666.667,
-           row_time_us = 0;
-    s->number("slot_duration_us", &slot_us, 0, 1e7);
-    sc.schedule.slot_duration_ns = static_cast<int64_t>(std::llround(slot_us * 1e3));
-    s->number("slot_count", &sc.schedule.slot_count, 1, 16);
-    s->number("capture_slot", &sc.schedule.capture_slot, 0, 15);
-    s->number("superframe_start_ns", &sc.schedule.superframe_start_ns, -kBig * 1e3, kBig * 1e3);
-    s->number("control_delay_frames", &sc.control_delay_frames, 0, 16);
-    s->number("deadband_us", &deadband_us, 1, 1e6);
-    s->number("max_step_us", &max_step_us, 100, 1e7);
-    s->number("min_frame_us", &min_frame_us, 1000, 1e7);
-    s->number("row_time_us", &row_time_us, 0, 1000);
-    s->number("rows", &sc.rows, 0, 8192);
-    double line_us = 0;
-    s->number("line_us", &line_us, 0, 1000);
-    sc.line_ns = static_cast<int64_t>(std::llround(line_us * 1e3));
-    s->string("gpio_chip", &sc.gpio_chip);
-    s->number("gpio_line", &sc.gpio_line, -1, 4096);
-    sc.deadband_ns = static_cast<int64_t>(deadband_us * 1e3);
-    sc.max_step_ns = static_cast<int64_t>(max_step_us * 1e3);
-    sc.min_frame_ns = static_cast<int64_t>(min_frame_us * 1e3);
-    sc.row_time_ns = static_cast<int64_t>(row_time_us * 1e3);
+    if (const json* v = s->get("mode")) {
+      const std::string mode = v->is_string() ? v->get<std::string>() : "";
+      if (mode == "off")
+        sc.mode = SlotMode::kOff;
+      else if (mode == "phase_lock")
+        sc.mode = SlotMode::kPhaseLock;
+      else if (mode == "trigger")
+        sc.mode = SlotMode::kTrigger;
+      else
+        s->fail(kSlotMode.key, "must be \"off\", \"phase_lock\" or \"trigger\"");
+    }
+    s->read(schedule_fields(), &sc.schedule);
+    s->read(slot_clock_fields(), &sc);
     if (sc.schedule.slot_duration_ns > 0 && !sc.schedule.valid()) {
       s->fail(s->key("capture_slot"), "must be below slot_count");
     }

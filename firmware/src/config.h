@@ -1,19 +1,24 @@
 // DaemonConfig: everything patterntrackd's stages read from the JSON config
 // file (--config FILE). Every key is optional; unknown keys and wrong types
 // are errors (ConfigError names the file and the key), so typos are caught at
-// start. The format is documented in firmware/README.md and
-// firmware/system/patterntrackd.json is a complete example.
+// start. Each section has one table (config.cpp) of its keys: member, limits
+// and help, the default being the member's initial value below. The parser and
+// the checks read it, `patterntrackd --print-config-table` prints it (the
+// table of firmware/README.md), and firmware/system/patterntrackd.json holds
+// every key of it (both compared in the tests).
 #pragma once
 
 #include <cstdint>
 #include <optional>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "detector.h"
 #include "lifter.h"
 #include "links/link.h"
 #include "log.h"
+#include "patterntrack/wire/messages.h"
 #include "slot_clock.h"
 #include "surface.h"
 
@@ -64,10 +69,25 @@ struct DaemonConfig {
   std::string key_file;      // 32-byte pairing key (raw or 64 hex chars); "" = not paired
   std::string counter_file;  // last accepted auth counter, kept across restarts
   int status_period_ms = 1000;
-  int max_dots = 1024;  // per frame on the wire (<= 1024)
+  int max_dots = static_cast<int>(wire::kMaxDots);  // per frame on the wire
 };
 
 DaemonConfig load_config(const std::string& path);
 DaemonConfig parse_config_text(const std::string& text, const std::string& origin);
+
+// One key of the config file, as the tables define it.
+struct ConfigKey {
+  std::string key;           // dotted: "detector.threshold_sigma"
+  std::string default_text;  // JSON of the default ("6", "\"info\"", "none")
+  std::string limits;        // "0.5 .. 100", "ov5647 | imx296", "" for free text
+  std::string help;
+};
+std::vector<ConfigKey> config_keys();  // every key, in table order
+// The keys as a Markdown table (| Key | Default | Limits | Meaning |).
+std::string config_table_markdown();
+
+// The detector section's limits applied to parameters from anywhere (the
+// config file, a host Config); false with *error naming the key.
+bool check_detector_params(const DetectorParams& params, std::string* error);
 
 }  // namespace pt::fw

@@ -3,6 +3,7 @@
 #include <time.h>
 
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <memory>
 #include <sstream>
@@ -17,7 +18,6 @@
 #include "png_io.h"
 #include "slot_clock.h"
 #include "sources/file_source.h"
-#include "sources/frame_source.h"
 #ifdef PT_HAVE_LIBCAMERA
 #include "sources/libcamera_source.h"
 #endif
@@ -29,6 +29,24 @@ namespace pt::fw {
 namespace {
 
 constexpr uint8_t kFwMajor = 0, kFwMinor = 1, kFwPatch = 0;
+// Bad-frame log: the first few of every interval in full, then counts.
+constexpr int kBadFrameBurst = 20;
+constexpr int64_t kBadFrameIntervalNs = 10'000'000'000LL;
+constexpr int64_t kSecondNs = 1'000'000'000LL;
+
+std::unique_ptr<FrameEncoder> make_encoder(const LinkSpec& spec, const LinkParams& params) {
+  switch (spec.kind) {
+    case LinkKind::kJsonl:
+      return make_jsonl_encoder();
+    case LinkKind::kUdp:
+      return make_wire_encoder(WireFraming::kDatagram, 0);
+    case LinkKind::kSerial:
+      return make_wire_encoder(WireFraming::kStream, 0);
+    case LinkKind::kHid:
+      return make_wire_encoder(WireFraming::kHid, params.hid_report_bytes);
+  }
+  throw StartError(2, "unknown link kind");
+}
 
 std::unique_ptr<FrameSource> make_source(const SourceSpec& spec, const DaemonConfig& cfg,
                                          bool once) {
@@ -56,7 +74,7 @@ std::unique_ptr<FrameSource> make_source(const SourceSpec& spec, const DaemonCon
   throw SourceError("unknown source");
 }
 
-wire::DeviceInfo device_info(const CameraModel& cam, const DaemonConfig& cfg) {
+wire::DeviceInfo device_info(const CameraModel& cam, const DaemonConfig& cfg, int max_dots) {
   wire::DeviceInfo d;
   d.fw_major = kFwMajor;
   d.fw_minor = kFwMinor;
@@ -70,7 +88,7 @@ wire::DeviceInfo device_info(const CameraModel& cam, const DaemonConfig& cfg) {
   d.cx = cam.cx();
   d.cy = cam.cy();
   d.dist = cam.dist();
-  d.max_dots = static_cast<uint16_t>(cfg.max_dots);
+  d.max_dots = static_cast<uint16_t>(max_dots);
   return d;
 }
 
@@ -79,7 +97,8 @@ wire::DeviceInfo device_info(const CameraModel& cam, const DaemonConfig& cfg) {
 std::string usage() {
   return "usage: patterntrackd --source file:DIR|sim[:DIR]|libcamera[:ID]\n"
          "                     --link udp://HOST:PORT|serial:DEV|hid:DEV|jsonl:PATH|-\n"
-         "                     [--config FILE] [--once]\n";
+         "                     [--config FILE] [--once] [--reset-auth-counter]\n"
+         "       patterntrackd --print-config-table\n";
 }
 
 bool parse_args(const std::vector<std::string>& args, DaemonOptions* out, bool* help,
@@ -106,6 +125,11 @@ bool parse_args(const std::vector<std::string>& args, DaemonOptions* out, bool* 
       if (!value(&out->config)) return false;
     } else if (a == "--once") {
       out->once = true;
+    } else if (a == "--reset-auth-counter") {
+      out->reset_auth_counter = true;
+    } else if (a == "--print-config-table") {
+      out->print_config_table = true;
+      return true;
     } else {
       *error = "unknown argument '" + a + "'";
       return false;
@@ -158,6 +182,10 @@ uint64_t default_module_id() {
 }
 
 int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
+  if (opt.print_config_table) {
+    std::fputs(config_table_markdown().c_str(), stdout);
+    return 0;
+  }
   DaemonConfig cfg;
   if (!opt.config.empty()) {
     try {
@@ -168,268 +196,325 @@ int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
     }
   }
   set_log_level(cfg.log_level);
-  if (cfg.module_id == 0) cfg.module_id = default_module_id();
+  try {
+    Daemon daemon(opt, std::move(cfg));
+    return daemon.run(stop);
+  } catch (const StartError& e) {
+    PT_ERROR(e.what());
+    return e.exit_code();
+  }
+}
 
-  SourceSpec sspec;
-  LinkSpec lspec;
+Daemon::Daemon(const DaemonOptions& opt, DaemonConfig config)
+    : opt_(opt),
+      cfg_(std::move(config)),
+      bad_frame_log_("bad frames", kBadFrameBurst, kBadFrameIntervalNs) {
+  if (cfg_.module_id == 0) cfg_.module_id = default_module_id();
   std::string err;
-  if (!parse_source_spec(opt.source, &sspec, &err) || !parse_link_spec(opt.link, &lspec, &err)) {
-    PT_ERROR(err);
-    return 2;
+  if (!parse_source_spec(opt_.source, &source_spec_, &err) ||
+      !parse_link_spec(opt_.link, &link_spec_, &err)) {
+    throw StartError(2, err);
   }
 
-  std::unique_ptr<FrameSource> source;
+  HostControlOptions hc;
+  hc.module_id = cfg_.module_id;
+  if (!cfg_.key_file.empty()) {
+    wire::AuthKey k;
+    if (!read_key_file(cfg_.key_file, &k, &err)) throw StartError(2, err);
+    hc.key = k;
+  }
+  hc.counter_file = cfg_.counter_file;
+  hc.reset_counter = opt_.reset_auth_counter;
+  settings_.detector = cfg_.detector;
+  settings_.max_dots = cfg_.max_dots;
+  settings_.exposure_us = cfg_.camera.exposure_us;
+  settings_.analogue_gain = cfg_.camera.analogue_gain;
+  settings_.status_period_ms = cfg_.status_period_ms;
+  hc.settings = settings_;
   try {
-    source = make_source(sspec, cfg, opt.once);
-    source->start();
+    host_ = std::make_unique<HostControl>(std::move(hc));
+  } catch (const AuthCounterError& e) {
+    throw StartError(2, e.what());
+  }
+
+  // A link that cannot be opened now fails the start (a wrong path, a missing
+  // device) instead of a run that delivers nothing; later failures reconnect.
+  {
+    auto probe = make_transport(link_spec_, cfg_.link.write_timeout_ms, cfg_.link.hid_report_bytes);
+    if (!probe->open(&err)) throw StartError(1, "cannot open link " + opt_.link + ": " + err);
+    probe->close();
+  }
+
+  try {
+    source_ = make_source(source_spec_, cfg_, opt_.once);
+    source_->start();
   } catch (const SourceError& e) {
-    PT_ERROR("cannot start source " << opt.source << ": " << e.what());
-    return 1;
+    throw StartError(1, "cannot start source " + opt_.source + ": " + e.what());
   }
-  PT_INFO("source " << source->name() << ", camera " << source->camera().width() << "x"
-                    << source->camera().height());
+  if (source_spec_.kind != SourceSpec::Kind::kLibcamera) {
+    folder_source_ = static_cast<FileSource*>(source_.get());
+  }
+  PT_INFO("source " << source_->name() << ", camera " << source_->camera().width() << "x"
+                    << source_->camera().height());
 
-  std::unique_ptr<FrameProcessor> proc;
-  Image dark;  // kept: the detector is rebuilt when the host changes its parameters
   try {
-    proc =
-        std::make_unique<FrameProcessor>(source->camera(), cfg.detector, cfg.lifter, cfg.max_dots);
-    if (!cfg.dark_frame.empty()) {
-      dark = read_png_mono(cfg.dark_frame);
-      proc->detector().set_dark_frame(dark.view());
-      PT_INFO("dark frame " << cfg.dark_frame << " subtracted from every frame");
+    proc_ = std::make_unique<FrameProcessor>(source_->camera(), cfg_.detector, cfg_.lifter,
+                                             cfg_.max_dots);
+    if (!cfg_.dark_frame.empty()) {
+      dark_ = read_png_mono(cfg_.dark_frame);
+      proc_->detector().set_dark_frame(dark_.view());
+      PT_INFO("dark frame " << cfg_.dark_frame << " subtracted from every frame");
     }
   } catch (const std::exception& e) {
-    PT_ERROR("cannot set up the detector: " << e.what());
-    return 2;
+    throw StartError(2, std::string("cannot set up the detector: ") + e.what());
   }
 
-  std::optional<wire::AuthKey> key;
-  if (!cfg.key_file.empty()) {
-    wire::AuthKey k;
-    if (!read_key_file(cfg.key_file, &k, &err)) {
-      PT_ERROR(err);
-      return 2;
-    }
-    key = k;
-  }
-  HostControl host(cfg.module_id, key, cfg.counter_file);
-
-  std::unique_ptr<FrameEncoder> encoder;
-  switch (lspec.kind) {
-    case LinkKind::kJsonl:
-      encoder = make_jsonl_encoder();
-      break;
-    case LinkKind::kUdp:
-      encoder = make_wire_encoder(WireFraming::kDatagram, 0);
-      break;
-    case LinkKind::kSerial:
-      encoder = make_wire_encoder(WireFraming::kStream, 0);
-      break;
-    case LinkKind::kHid:
-      encoder = make_wire_encoder(WireFraming::kHid, cfg.link.hid_report_bytes);
-      break;
-  }
-  Link link(lspec, cfg.link, std::move(encoder));
-  link.start([&](const uint8_t* m, std::size_t n, int64_t rx) { host.on_message(link, m, n, rx); });
-  PT_INFO("link " << link.name() << ", module id " << std::hex << cfg.module_id << std::dec);
-  // DeviceInfo: at start, then now and then for a host that connected late.
-  auto announce = [&] {
-    if (!link.send_message(cfg.module_id, device_info(source->camera(), cfg), &err)) {
-      PT_WARN(err);
-    }
-  };
+  link_ = std::make_unique<Link>(link_spec_, cfg_.link, make_encoder(link_spec_, cfg_.link));
+  HostControl* host = host_.get();
+  Link* link = link_.get();
+  link_->start([host, link](const uint8_t* m, std::size_t n, int64_t rx) {
+    host->on_message(*link, m, n, rx);
+  });
+  PT_INFO("link " << link_->name() << ", module id " << std::hex << cfg_.module_id << std::dec);
   announce();
 
-  // Slot clock.
-  const int64_t exposure_ns = static_cast<int64_t>(cfg.camera.exposure_us) * 1000;
-  FramePhaseLock phase_lock(cfg.slot, exposure_ns);
+  const int64_t exposure_ns = static_cast<int64_t>(cfg_.camera.exposure_us) * 1000;
+  phase_lock_ = std::make_unique<FramePhaseLock>(cfg_.slot, exposure_ns);
 #ifdef PT_HAVE_GPIOD
-  std::unique_ptr<GpioTrigger> trigger;
-  if (cfg.slot.mode == SlotMode::kTrigger) {
+  if (cfg_.slot.mode == SlotMode::kTrigger) {
     try {
-      trigger = std::make_unique<GpioTrigger>(cfg.slot.gpio_chip, cfg.slot.gpio_line, exposure_ns);
-      if (cfg.slot.schedule.valid()) trigger->set_schedule(cfg.slot.schedule);
+      trigger_ =
+          std::make_unique<GpioTrigger>(cfg_.slot.gpio_chip, cfg_.slot.gpio_line, exposure_ns);
+      if (cfg_.slot.schedule.valid()) trigger_->set_schedule(cfg_.slot.schedule);
     } catch (const std::exception& e) {
-      PT_ERROR("cannot start the GPIO trigger: " << e.what());
-      return 1;
+      throw StartError(1, std::string("cannot start the GPIO trigger: ") + e.what());
     }
   }
 #else
-  if (cfg.slot.mode == SlotMode::kTrigger) {
-    PT_ERROR("slot_clock.mode \"trigger\" needs libgpiod; this build has none");
-    return 1;
+  if (cfg_.slot.mode == SlotMode::kTrigger) {
+    throw StartError(1, "slot_clock.mode \"trigger\" needs libgpiod; this build has none");
   }
 #endif
 
-  Surface host_surface;
-  if (cfg.plane) host_surface.plane = cfg.plane;
-  bool stream_enabled = true;
-  bool send_unlifted = true;
-  // DotFrame.sequence: the source's frame counter, offset so that it keeps
-  // counting up across camera restarts (a sensor starts again at 0).
-  uint32_t sequence_offset = 0, next_sequence = 0;
-  uint32_t captured = 0, sent_frames = 0, bad_frames = 0;
-  uint64_t lost_frames = 0;  // sequence gaps: frames the source had that were not taken
-  int64_t last_status = monotonic_now_ns();
-  int64_t rate_t0 = last_status;
-  uint32_t rate_n0 = 0;
-  double frame_rate = 0;
-  int restarts = 0;
-  uint32_t status_count = 0;
-  bool source_ok = true;
-  int exit_code = 0;
-  DotFrame frame;
-  frame.module_id = cfg.module_id;
-  // A paced sim source may wait for the host's slot schedule to start streaming.
-  bool awaiting_schedule =
-      sspec.kind == SourceSpec::Kind::kSim && cfg.sim.fps > 0 && cfg.sim.start_with_schedule;
-  if (awaiting_schedule) PT_INFO("waiting for the host's slot schedule to start streaming");
+  if (cfg_.plane) host_surface_.plane = cfg_.plane;
+  frame_.module_id = cfg_.module_id;
+  last_status_ns_ = rate_t0_ns_ = monotonic_now_ns();
+  awaiting_schedule_ = source_spec_.kind == SourceSpec::Kind::kSim && cfg_.sim.fps > 0 &&
+                       cfg_.sim.start_with_schedule;
+  if (awaiting_schedule_) PT_INFO("waiting for the host's slot schedule to start streaming");
+}
 
+Daemon::~Daemon() = default;
+
+void Daemon::announce() {
+  std::string err;
+  const wire::DeviceInfo info = device_info(source_->camera(), cfg_, settings_.max_dots);
+  if (!link_->send_message(cfg_.module_id, info, &err)) PT_WARN(err);
+}
+
+int Daemon::run(const std::atomic<bool>& stop) {
+  bool ended = false;  // the source ended (or --once took its frame): a finite run
   while (!stop.load()) {
-    // Host changes, applied between frames on this thread.
-    HostChanges ch = host.take();
-    if (ch.surface) {
-      host_surface = *ch.surface;
-      PT_INFO("surface from host: " << (host_surface.depth ? "depth grid" : "plane"));
-    }
-    if (ch.schedule) {
-      phase_lock.set_schedule(*ch.schedule);
-#ifdef PT_HAVE_GPIOD
-      if (trigger) trigger->set_schedule(*ch.schedule);
-#endif
-      PT_INFO("slot schedule: slot " << ch.schedule->capture_slot << " of "
-                                     << ch.schedule->slot_count << ", "
-                                     << ch.schedule->slot_duration_ns << " ns");
-      if (awaiting_schedule) {
-        source->start_stream_at(ch.schedule->superframe_start_ns);
-        awaiting_schedule = false;
-      }
-    }
-    if (ch.config) {
-      const wire::Config& c = *ch.config;
-      if (c.exposure_us || c.analog_gain > 0) {
-        source->set_exposure(c.exposure_us ? c.exposure_us : cfg.camera.exposure_us,
-                             c.analog_gain > 0 ? c.analog_gain : cfg.camera.analogue_gain);
-        if (c.exposure_us) phase_lock.set_exposure_ns(int64_t{c.exposure_us} * 1000);
-      }
-      DetectorParams dp = proc->detector().params();
-      if (c.min_area_px) dp.min_area_px = c.min_area_px;
-      if (c.max_area_px) dp.max_area_px = std::max<int>(c.max_area_px, dp.min_area_px);
-      dp.threshold_dn = c.threshold_dn;  // 0 = automatic (threshold_sigma)
-      try {
-        proc->detector() = Detector(dp);
-        if (!dark.bytes.empty()) proc->detector().set_dark_frame(dark.view());
-      } catch (const std::exception& e) {
-        PT_WARN("host config rejected: " << e.what());
-      }
-      if (c.max_dots) proc->set_max_dots(std::min<int>(c.max_dots, 1024));
-      if (c.status_period_ms) cfg.status_period_ms = c.status_period_ms;
-      stream_enabled = (c.flags & wire::kConfigStreamEnabled) != 0;
-      send_unlifted = (c.flags & wire::kConfigSendUnlifted) != 0;
-      PT_INFO("config from host applied");
-    }
-
-    if (awaiting_schedule) {
-      const int64_t now = monotonic_now_ns();
-      if (now - last_status >= 1'000'000'000LL) {  // no status before streaming: announce
-        last_status = now;
+    apply(host_->take());
+    const int64_t now = monotonic_now_ns();
+    host_->poll(now);
+    bad_frame_log_.poll(now);
+    if (awaiting_schedule_) {
+      if (now - last_status_ns_ >= kSecondNs) {  // no status before streaming: announce
+        last_status_ns_ = now;
         announce();
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(2));
       continue;
     }
     SourceFrame f;
-    err.clear();
-    const NextStatus st = source->next(&f, cfg.camera.timeout_ms, &err);
-    if (st == NextStatus::kEnd) break;
+    std::string err;
+    const NextStatus st = source_->next(&f, cfg_.camera.timeout_ms, &err);
+    if (st == NextStatus::kEnd) {
+      ended = true;
+      break;
+    }
     if (st == NextStatus::kBadFrame) {
-      ++bad_frames;
-      PT_WARN("skipping bad frame: " << err);
+      on_bad_frame(err, monotonic_now_ns());
+      if (unreadable_) break;
       continue;
     }
     if (st == NextStatus::kTimeout) {
-      source_ok = false;
-      PT_WARN("no frame from " << source->name() << " for " << cfg.camera.timeout_ms
-                               << " ms; restarting the camera");
-      source->stop();
-      sequence_offset = next_sequence;
-      for (int attempt = 0; !stop.load(); ++attempt) {
-        try {
-          source->start();
-          ++restarts;
-          source_ok = true;
-          break;
-        } catch (const SourceError& e) {
-          if (attempt == 0) PT_ERROR("camera restart failed: " << e.what() << "; retrying");
-          std::this_thread::sleep_for(std::chrono::milliseconds(1000));
-        }
-      }
+      on_timeout(stop);
       continue;
     }
-    ++captured;
-    if (source->is_camera() && f.row_time_ns == 0) {
-      f.row_time_ns = static_cast<uint32_t>(cfg.slot.row_time_ns);
+    on_frame(f);
+    on_tick(monotonic_now_ns());
+    if (opt_.once && source_->is_camera()) {
+      ended = true;
+      break;
     }
-    frame.sequence = sequence_offset + f.sequence;
-    if (frame.sequence > next_sequence) lost_frames += frame.sequence - next_sequence;
-    next_sequence = frame.sequence + 1;
-    frame.slot = static_cast<uint8_t>(
-        phase_lock.schedule().valid() ? phase_lock.schedule().capture_slot : 0);
-    try {
-      proc->process(f, host_surface, &frame);
-    } catch (const std::exception& e) {
-      PT_WARN("frame " << f.name << " not processed: " << e.what());
-      source->release(0);
-      continue;
-    }
-    int64_t duration = 0;
-    if (cfg.slot.mode == SlotMode::kPhaseLock && source->is_camera()) {
-      duration = phase_lock.on_frame(f.timestamp_ns);
-    }
-    source->release(duration);
-    if (stream_enabled && (send_unlifted || !(frame.flags & kFrameNoSurface))) {
-      if (!link.send_frame(frame, &err)) {
-        PT_WARN("frame " << frame.sequence << " not sent: " << err);
-      } else {
-        ++sent_frames;
-      }
-    }
-    const int64_t now = monotonic_now_ns();
-    if (now - rate_t0 >= 1'000'000'000LL) {
-      frame_rate = (captured - rate_n0) * 1e9 / static_cast<double>(now - rate_t0);
-      rate_t0 = now;
-      rate_n0 = captured;
-    }
-    if (cfg.status_period_ms > 0 && now - last_status >= cfg.status_period_ms * 1'000'000LL) {
-      last_status = now;
-      const LinkStats ls = link.stats();
-      wire::Status s;
-      s.module_time_ns = now;
-      s.frames_captured = captured;
-      s.frames_sent = static_cast<uint32_t>(ls.sent);
-      s.frames_dropped = static_cast<uint32_t>(ls.dropped);
-      s.auth_rejects = static_cast<uint32_t>(host.auth_rejects());
-      s.frame_rate_hz = std::round(frame_rate * 1000) / 1000;
-      if (phase_lock.locked()) s.flags |= wire::kStatusSlotLocked;
-      if (host_surface.plane || host_surface.depth) s.flags |= wire::kStatusSurfaceSet;
-      if (key) s.flags |= wire::kStatusPaired;
-      if (host.time_synced_recently(now)) s.flags |= wire::kStatusTimeSynced;
-      if (!source_ok) s.flags |= wire::kStatusCameraError;
-      if (!link.send_message(cfg.module_id, s, &err)) PT_WARN(err);
-      if (++status_count % 10 == 0) announce();
-    }
-    if (opt.once && source->is_camera()) break;
   }
-  source->stop();
-  link.stop();
-  const LinkStats ls = link.stats();
-  PT_INFO("stopped: " << captured << " frames, " << bad_frames << " bad, " << lost_frames
-                      << " skipped in the sequence (lost or bad), " << ls.sent << " messages sent, "
-                      << ls.dropped << " dropped, " << ls.reconnects << " reconnects, " << restarts
-                      << " camera restarts");
-  (void)sent_frames;
-  return exit_code;
+  const int code = finish();
+  return ended || unreadable_ ? code : 0;
+}
+
+void Daemon::apply(HostChanges ch) {
+  if (ch.surface) {
+    host_surface_ = *ch.surface;
+    PT_INFO("surface from host: " << (host_surface_.depth ? "depth grid" : "plane"));
+  }
+  if (ch.schedule) {
+    phase_lock_->set_schedule(*ch.schedule);
+#ifdef PT_HAVE_GPIOD
+    if (trigger_) trigger_->set_schedule(*ch.schedule);
+#endif
+    PT_INFO("slot schedule: slot " << ch.schedule->capture_slot << " of " << ch.schedule->slot_count
+                                   << ", " << ch.schedule->slot_duration_ns << " ns");
+    if (awaiting_schedule_) {
+      source_->start_stream_at(ch.schedule->superframe_start_ns);
+      awaiting_schedule_ = false;
+    }
+  }
+  if (ch.settings) {
+    const HostSettings& s = *ch.settings;
+    if (s.exposure_us != settings_.exposure_us || s.analogue_gain != settings_.analogue_gain) {
+      source_->set_exposure(s.exposure_us, s.analogue_gain);
+      phase_lock_->set_exposure_ns(int64_t{s.exposure_us} * 1000);
+    }
+    try {
+      proc_->detector() = Detector(s.detector);
+      if (!dark_.bytes.empty()) proc_->detector().set_dark_frame(dark_.view());
+    } catch (const std::exception& e) {  // checked before the ack: not expected
+      PT_ERROR("host config could not be applied to the detector: " << e.what());
+    }
+    proc_->set_max_dots(s.max_dots);
+    cfg_.status_period_ms = s.status_period_ms;
+    settings_ = s;
+    PT_INFO("config from host applied");
+  }
+}
+
+void Daemon::on_bad_frame(const std::string& error, int64_t now_ns) {
+  ++bad_frames_;
+  ++bad_in_a_row_;
+  bad_frame_log_.event("bad frame", "skipping bad frame: " + error, now_ns);
+  // A folder pass of nothing but bad frames: no frame will ever be good.
+  if (folder_source_ && bad_in_a_row_ >= folder_source_->frames()) {
+    PT_ERROR("every frame of " << source_->name() << " is bad (" << bad_in_a_row_
+                               << " in a row, the whole folder): nothing to deliver");
+    unreadable_ = true;
+  }
+  on_tick(now_ns);
+}
+
+void Daemon::on_timeout(const std::atomic<bool>& stop) {
+  source_ok_ = false;
+  PT_WARN("no frame from " << source_->name() << " for " << cfg_.camera.timeout_ms
+                           << " ms; restarting the camera");
+  source_->stop();
+  sequence_offset_ = next_sequence_;
+  for (int attempt = 0; !stop.load(); ++attempt) {
+    try {
+      source_->start();
+      ++restarts_;
+      source_ok_ = true;
+      break;
+    } catch (const SourceError& e) {
+      if (attempt == 0) PT_ERROR("camera restart failed: " << e.what() << "; retrying");
+      std::this_thread::sleep_for(std::chrono::milliseconds(1000));
+    }
+  }
+}
+
+void Daemon::on_frame(SourceFrame& f) {
+  ++captured_;
+  bad_in_a_row_ = 0;
+  if (source_->is_camera() && f.row_time_ns == 0) {
+    f.row_time_ns = static_cast<uint32_t>(cfg_.slot.row_time_ns);
+  }
+  frame_.sequence = sequence_offset_ + f.sequence;
+  if (frame_.sequence > next_sequence_) lost_frames_ += frame_.sequence - next_sequence_;
+  next_sequence_ = frame_.sequence + 1;
+  const SlotSchedule& schedule = phase_lock_->schedule();
+  frame_.slot = static_cast<uint8_t>(schedule.valid() ? schedule.capture_slot : 0);
+  try {
+    proc_->process(f, host_surface_, &frame_);
+  } catch (const std::exception& e) {
+    ++unprocessed_;
+    bad_frame_log_.event("not processed", "frame " + f.name + " not processed: " + e.what(),
+                         monotonic_now_ns());
+    source_->release(0);
+    return;
+  }
+  int64_t duration = 0;
+  if (cfg_.slot.mode == SlotMode::kPhaseLock && source_->is_camera()) {
+    duration = phase_lock_->on_frame(f.timestamp_ns);
+  }
+  source_->release(duration);
+  if (settings_.stream_enabled && (settings_.send_unlifted || !(frame_.flags & kFrameNoSurface))) {
+    std::string err;
+    if (!link_->send_frame(frame_, &err)) {
+      PT_WARN("frame " << frame_.sequence << " not sent: " << err);
+    } else {
+      ++frames_to_link_;
+    }
+  }
+}
+
+void Daemon::on_tick(int64_t now) {
+  if (now - rate_t0_ns_ >= kSecondNs) {
+    frame_rate_ = (captured_ - rate_n0_) * 1e9 / static_cast<double>(now - rate_t0_ns_);
+    rate_t0_ns_ = now;
+    rate_n0_ = captured_;
+  }
+  if (cfg_.status_period_ms > 0 && now - last_status_ns_ >= cfg_.status_period_ms * 1'000'000LL) {
+    last_status_ns_ = now;
+    send_status(now);
+    if (++status_count_ % 10 == 0) announce();
+  }
+}
+
+void Daemon::send_status(int64_t now) {
+  const LinkStats ls = link_->stats();
+  wire::Status s;
+  s.module_time_ns = now;
+  s.frames_captured = captured_;
+  s.frames_sent = static_cast<uint32_t>(ls.sent);
+  s.frames_dropped = static_cast<uint32_t>(ls.dropped);
+  s.auth_rejects = static_cast<uint32_t>(host_->auth_rejects());
+  s.frame_rate_hz = std::round(frame_rate_ * 1000) / 1000;
+  if (phase_lock_->locked()) s.flags |= wire::kStatusSlotLocked;
+  if (host_surface_.plane || host_surface_.depth) s.flags |= wire::kStatusSurfaceSet;
+  if (!cfg_.key_file.empty()) s.flags |= wire::kStatusPaired;
+  if (host_->time_synced_recently(now)) s.flags |= wire::kStatusTimeSynced;
+  if (!source_ok_) s.flags |= wire::kStatusCameraError;
+  std::string err;
+  if (!link_->send_message(cfg_.module_id, s, &err)) PT_WARN(err);
+}
+
+int Daemon::finish() {
+  source_->stop();
+  link_->stop();
+  const int64_t now = monotonic_now_ns();
+  host_->flush_log(now);
+  bad_frame_log_.flush(now);
+  const LinkStats ls = link_->stats();
+  const bool losses = bad_frames_ || unprocessed_ || lost_frames_ || ls.dropped;
+  PT_LOG(losses ? LogLevel::kWarn : LogLevel::kInfo,
+         "stopped: " << captured_ << " frames, " << bad_frames_ << " bad, " << unprocessed_
+                     << " not processed, " << lost_frames_
+                     << " skipped in the sequence (lost or bad), " << frames_to_link_
+                     << " frames to the link, " << ls.sent << " messages sent, " << ls.dropped
+                     << " dropped, " << ls.reconnects << " reconnects, " << restarts_
+                     << " camera restarts");
+  if (unreadable_) return 1;
+  if (captured_ == 0) {
+    PT_ERROR("nothing delivered: no frame of " << source_->name() << " could be read ("
+                                               << bad_frames_ << " bad)");
+    return 1;
+  }
+  if (frames_to_link_ > 0 && ls.sent == 0) {
+    PT_ERROR("nothing delivered: " << link_->name() << " wrote none of the " << frames_to_link_
+                                   << " frames (" << ls.dropped << " messages dropped)");
+    return 1;
+  }
+  return 0;
 }
 
 }  // namespace pt::fw

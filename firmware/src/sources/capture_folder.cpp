@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
@@ -16,16 +17,21 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-bool is_frame_png(const std::string& file, std::string* name) {
-  // NNNNNN.png with digits only (not NNNNNN.depth.png).
-  if (file.size() < 5 || file.compare(file.size() - 4, 4, ".png") != 0) return false;
-  const std::string stem = file.substr(0, file.size() - 4);
-  if (stem.empty() || !std::all_of(stem.begin(), stem.end(), [](char c) {
-        return std::isdigit(static_cast<unsigned char>(c));
-      })) {
+// A frame file name: the canonical index (6 digits zero-padded, more digits
+// without a leading zero) and one of the frame suffixes.
+bool parse_frame_file(const std::string& file, uint64_t* index, std::string* stem,
+                      std::string* suffix) {
+  static const char* const kSuffixes[] = {".depth.png", ".plane.json", ".png", ".json"};
+  std::size_t digits = 0;
+  while (digits < file.size() && std::isdigit(static_cast<unsigned char>(file[digits]))) ++digits;
+  if (digits < 6 || digits > 19 || (digits > 6 && file[0] == '0')) return false;
+  *suffix = file.substr(digits);
+  if (std::none_of(std::begin(kSuffixes), std::end(kSuffixes),
+                   [&](const char* s) { return *suffix == s; })) {
     return false;
   }
-  *name = stem;
+  *stem = file.substr(0, digits);
+  *index = std::stoull(*stem);
   return true;
 }
 
@@ -52,8 +58,14 @@ Plane parse_plane(const json& j, const std::string& where) {
     p.n[i] = j["n"][i].get<double>();
   }
   p.d = j["d"].get<double>();
-  std::string err;
-  if (!normalise_plane(&p, &err)) throw CaptureFolderError(where + ": " + err);
+  if (!p.n.allFinite() || !std::isfinite(p.d)) {
+    throw CaptureFolderError(where + ": 'n' must be 3 finite numbers and 'd' finite");
+  }
+  if (std::abs(p.n.norm() - 1.0) > 1e-6) {
+    std::ostringstream ss;
+    ss << where << ": 'n' must be a unit vector (|n| = " << p.n.norm() << ")";
+    throw CaptureFolderError(ss.str());
+  }
   return p;
 }
 
@@ -84,15 +96,28 @@ CaptureFolder CaptureFolder::open(const std::string& dir) {
   }
   const fs::path frames = fs::path(dir) / "frames";
   if (!fs::is_directory(frames, ec)) throw CaptureFolderError(dir + ": no frames/ folder");
+  std::map<uint64_t, std::pair<std::string, bool>> found;  // index -> name, has its PNG
   for (const auto& entry : fs::directory_iterator(frames, ec)) {
-    std::string name;
-    if (is_frame_png(entry.path().filename().string(), &name)) f.names_.push_back(name);
+    const std::string file = entry.path().filename().string();
+    if (file.empty() || file[0] == '.') continue;
+    uint64_t index = 0;
+    std::string stem, suffix;
+    if (!parse_frame_file(file, &index, &stem, &suffix) || !entry.is_regular_file(ec)) {
+      throw CaptureFolderError(
+          (frames / file).string() +
+          ": unexpected entry (frames/ holds NNNNNN.png, .depth.png, .plane.json and .json "
+          "files only, docs/capture-folder.md)");
+    }
+    auto& slot = found[index];
+    slot.first = stem;
+    slot.second = slot.second || suffix == ".png";
   }
   if (ec) throw CaptureFolderError(frames.string() + ": cannot list (" + ec.message() + ")");
-  if (f.names_.empty()) throw CaptureFolderError(frames.string() + ": no NNNNNN.png frames");
-  std::sort(f.names_.begin(), f.names_.end(), [](const std::string& a, const std::string& b) {
-    return a.size() != b.size() ? a.size() < b.size() : a < b;
-  });
+  if (found.empty()) throw CaptureFolderError(frames.string() + ": no NNNNNN.png frames");
+  for (const auto& [index, slot] : found) {
+    f.names_.push_back(slot.first);
+    f.has_png_.push_back(slot.second);
+  }
   return f;
 }
 
@@ -102,6 +127,9 @@ CapturedFrame CaptureFolder::read(std::size_t i) const {
   out.name = names_[i];
   const fs::path base = fs::path(dir_) / "frames";
   const fs::path png = base / (out.name + ".png");
+  if (!has_png_[i]) {
+    throw CaptureFolderError(png.string() + ": missing (its frame has other files but no image)");
+  }
   try {
     out.image = read_png_mono(png.string());
   } catch (const PngError& e) {
@@ -122,7 +150,15 @@ CapturedFrame CaptureFolder::read(std::size_t i) const {
     } catch (const PngError& e) {
       throw CaptureFolderError(e.what());
     }
-    if (d.bit_depth != 16) throw CaptureFolderError(depth.string() + ": depth must be 16-bit");
+    if (d.bit_depth != 16) {
+      throw CaptureFolderError(depth.string() + ": depth must be 16-bit greyscale millimetres");
+    }
+    if (d.width != out.image.width || d.height != out.image.height) {
+      throw CaptureFolderError(
+          depth.string() + ": size " + std::to_string(d.width) + "x" + std::to_string(d.height) +
+          " is not the IR frame's " + std::to_string(out.image.width) + "x" +
+          std::to_string(out.image.height) + " (depth must be registered to the IR frame)");
+    }
     auto map = std::make_shared<DepthMap>();
     map->width = d.width;
     map->height = d.height;
@@ -136,16 +172,25 @@ CapturedFrame CaptureFolder::read(std::size_t i) const {
   const fs::path meta = base / (out.name + ".json");
   if (fs::exists(meta, ec)) {
     const json j = read_json(meta);
-    if (!j.is_object()) throw CaptureFolderError(meta.string() + ": top level is not an object");
+    if (!j.is_object()) {
+      throw CaptureFolderError(meta.string() + ": frame metadata must be a JSON object");
+    }
     auto seconds = [&](const char* k, double lo, double hi) -> std::optional<double> {
       auto it = j.find(k);
       if (it == j.end() || it->is_null()) return std::nullopt;
-      if (!it->is_number() || !std::isfinite(it->get<double>()) || it->get<double>() < lo ||
-          it->get<double>() > hi) {
-        throw CaptureFolderError(meta.string() + ": \"" + k + "\" out of range");
+      if (!it->is_number() || !std::isfinite(it->get<double>())) {
+        throw CaptureFolderError(meta.string() + ": '" + k + "' must be a finite number");
+      }
+      if (it->get<double>() < lo || it->get<double>() > hi) {
+        throw CaptureFolderError(meta.string() + ": '" + k + "' out of range");
       }
       return it->get<double>();
     };
+    if (auto it = j.find("index");
+        it != j.end() && (!it->is_number() || it->get<double>() != std::stod(out.name))) {
+      throw CaptureFolderError(meta.string() + ": 'index' is " + it->dump() +
+                               ", the file name says " + std::to_string(std::stoull(out.name)));
+    }
     if (auto t = seconds("timestamp_s", -9.2e9, 9.2e9)) {
       out.timestamp_ns = static_cast<int64_t>(std::llround(*t * 1e9));
     }

@@ -1,19 +1,22 @@
-// CaptureFolder: reads the capture-folder format of ../shared/DESIGN.md.
+// CaptureFolder: reads the capture-folder format of docs/capture-folder.md
+// (the one rule sdk/python/patterntrack/capture.py follows too).
 //
 //   camera.json              intrinsics (pt::CameraModel)
 //   frames/NNNNNN.png        8- or 16-bit mono IR frame (the only required file per frame)
 //   frames/NNNNNN.depth.png  optional 16-bit z depth in mm registered to the IR frame, 0 = none
-//   frames/NNNNNN.plane.json optional {"n": [nx, ny, nz], "d": d}, IR camera frame, metres
+//   frames/NNNNNN.plane.json optional {"n": [nx, ny, nz], "d": d}, IR camera frame, metres, |n| = 1
 //   frames/NNNNNN.json       optional metadata; read here: "timestamp_s" (first row's
-//                            exposure start, module clock), "exposure_s", "row_time_s"
+//                            exposure start, module clock), "exposure_s", "row_time_s", "index"
 //
 // open() fails (CaptureFolderError) when the folder cannot be used at all:
-// no camera.json, bad intrinsics, no frames. read(i) fails for one bad frame
-// (truncated PNG, size differs from camera.json, malformed side files) with a
-// message naming the file, so a caller can log it and go on to the next frame.
+// no camera.json, bad intrinsics, no frames, an entry of frames/ that is not a
+// frame file. read(i) fails for one bad frame (missing or truncated PNG, size
+// differs from camera.json, malformed side files) with a message naming the
+// file, so a caller can log it and go on to the next frame.
 #pragma once
 
 #include <cstdint>
+#include <map>
 #include <optional>
 #include <stdexcept>
 #include <string>
@@ -52,7 +55,8 @@ class CaptureFolder {
  private:
   std::string dir_;
   CameraModel camera_;
-  std::vector<std::string> names_;
+  std::vector<std::string> names_;  // frame names in index order
+  std::vector<uint8_t> has_png_;    // per frame: its NNNNNN.png exists
 };
 
 }  // namespace pt::fw

@@ -36,6 +36,8 @@ class FileSource : public FrameSource {
   // source, 0 for a file source); takes effect at the next start().
   void set_preload_bytes(std::size_t bytes) { preload_bytes_ = bytes; }
   std::size_t preloaded_frames() const { return ahead_.size(); }
+  // Frames in one pass of the folder (0 before start()).
+  std::size_t frames() const { return folder_ ? folder_->size() : 0; }
   // Paced sim source: how many frame periods the daemon may fall behind (the
   // camera's buffer queue) before frames are lost; 0 never loses any.
   void set_drop_after_frames(int frames) { drop_after_frames_ = std::max(frames, 0); }

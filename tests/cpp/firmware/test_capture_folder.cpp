@@ -3,6 +3,8 @@
 
 #include <chrono>
 #include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
 #include <thread>
 #include <vector>
 
@@ -33,7 +35,7 @@ TEST(CaptureFolder, ReadsFramesInOrderWithSideFiles) {
   make_folder(d, 3);
   cv::Mat depth(48, 64, CV_16U, cv::Scalar(1234));
   ASSERT_TRUE(cv::imwrite(d.file("frames/000001.depth.png"), depth));
-  test::write_text(d.file("frames/000001.plane.json"), R"({"n": [0, 0, -2], "d": -3})");
+  test::write_text(d.file("frames/000001.plane.json"), R"({"n": [0, 0.6, -0.8], "d": -1.5})");
   test::write_text(d.file("frames/000001.json"),
                    R"({"timestamp_s": 12.5, "exposure_s": 0.002, "row_time_s": 2e-5})");
   const CaptureFolder f = CaptureFolder::open(d.path());
@@ -49,11 +51,60 @@ TEST(CaptureFolder, ReadsFramesInOrderWithSideFiles) {
   ASSERT_TRUE(b.surface.depth);
   EXPECT_FLOAT_EQ(b.surface.depth->at(3, 3), 1.234f);
   ASSERT_TRUE(b.surface.plane);
-  EXPECT_NEAR(b.surface.plane->n.z(), -1.0, 1e-12);  // normalised
+  EXPECT_NEAR(b.surface.plane->n.z(), -0.8, 1e-12);
   EXPECT_NEAR(b.surface.plane->d, -1.5, 1e-12);
   EXPECT_EQ(*b.timestamp_ns, 12'500'000'000LL);
   EXPECT_EQ(*b.exposure_us, 2000u);
   EXPECT_EQ(*b.row_time_ns, 20000u);
+}
+
+// The shared cases of docs/capture-folder.md (tests/vectors/capture-folders/),
+// the same verdicts as sdk/python/patterntrack/capture.py gives them.
+TEST(CaptureFolder, SharedCasesGiveTheirExpectedVerdicts) {
+  namespace fs = std::filesystem;
+  int cases = 0;
+  for (const auto& entry :
+       fs::directory_iterator(std::string(PT_TEST_VECTORS_DIR) + "/capture-folders")) {
+    if (!entry.is_directory()) continue;
+    ++cases;
+    const std::string name = entry.path().filename().string();
+    SCOPED_TRACE(name);
+    std::ifstream in(entry.path() / "expected.json");
+    const nlohmann::json want = nlohmann::json::parse(in);
+    std::optional<CaptureFolder> folder;
+    std::string open_error;
+    try {
+      folder = CaptureFolder::open(entry.path().string());
+    } catch (const CaptureFolderError& e) {
+      open_error = e.what();
+    }
+    if (want["open"].is_object()) {
+      const std::string needle = want["open"]["error"];
+      EXPECT_FALSE(folder) << "opened";
+      EXPECT_NE(open_error.find(needle), std::string::npos) << open_error;
+      continue;
+    }
+    ASSERT_TRUE(folder) << open_error;
+    ASSERT_EQ(folder->size(), want["frames"].size());
+    for (std::size_t i = 0; i < folder->size(); ++i) {
+      const auto& verdict = want["frames"][i];
+      EXPECT_EQ(std::stoull(folder->frame_name(i)), verdict[0].get<uint64_t>());
+      std::string error;
+      try {
+        folder->read(i);
+      } catch (const CaptureFolderError& e) {
+        error = e.what();
+      }
+      if (verdict[1].is_string()) {
+        EXPECT_EQ(error, "") << "frame " << folder->frame_name(i);
+      } else {
+        const std::string needle = verdict[1]["error"];
+        EXPECT_NE(error.find(needle), std::string::npos)
+            << "frame " << folder->frame_name(i) << ": '" << error << "'";
+      }
+    }
+  }
+  EXPECT_GE(cases, 15);
 }
 
 TEST(CaptureFolder, Reads16BitFrames) {
