@@ -1,6 +1,9 @@
-"""Capture folders: round trip and clear refusals of broken folders."""
+"""Capture folders: round trip and clear refusals of broken folders; the shared
+cases of docs/capture-folder.md (tests/vectors/capture-folders/), which the
+firmware's reader must judge the same way."""
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -84,7 +87,8 @@ def test_missing_pieces(tmp_path):
     assert str(path) in msg
     (path / "cam.bak").rename(path / "camera.json")
     (path / "frames" / "000001.png").unlink()
-    _expect(path, "frames/000001.png is missing")
+    _expect(path, "frames/000001.png: missing", 1)
+    Capture(path).frame(2)  # the other frames still read
 
 
 def test_bad_camera_json(tmp_path):
@@ -108,11 +112,11 @@ def test_corrupt_and_mismatched_images(tmp_path):
     (f / "000000.png").write_bytes(b"GIF89a....")
     _expect(path, "000000.png: not a PNG", 0)
     cv2.imwrite(str(f / "000000.png"), np.zeros((40, 64), np.uint8))
-    _expect(path, "size 64x40 does not match camera.json 64x36", 0)
+    _expect(path, "size 64x40 differs from camera.json 64x36", 0)
     cv2.imwrite(str(f / "000000.png"), np.zeros((36, 64, 3), np.uint8))
-    _expect(path, "single-channel", 0)
+    _expect(path, "not a greyscale PNG without alpha", 0)
     cv2.imwrite(str(f / "000001.depth.png"), np.zeros((36, 64), np.uint8))
-    _expect(path, "depth must be single-channel 16-bit", 1)
+    _expect(path, "depth must be 16-bit greyscale", 1)
     cv2.imwrite(str(f / "000001.depth.png"), np.zeros((18, 32), np.uint16))
     _expect(path, "registered to the IR frame", 1)
 
@@ -127,7 +131,7 @@ def test_bad_json_companions(tmp_path):
     (f / "000001.json").write_text("[1, 2")
     _expect(path, "000001.json: not valid JSON", 1)
     (f / "000001.json").write_text(json.dumps({"index": 7}))
-    _expect(path, "'index' is 7, file name says 1", 1)
+    _expect(path, "'index' is 7, the file name says 1", 1)
     (f / "000001.json").write_text(json.dumps({"timestamp_s": "soon"}))
     _expect(path, "'timestamp_s' must be a finite number", 1)
     (f / "000001.json").write_text(json.dumps({"truth": {"peers": [{"id": "x"}]}}))
@@ -143,7 +147,8 @@ def test_stray_and_orphan_files(tmp_path):
     _expect(path, "notes.txt: unexpected entry")
     (f / "notes.txt").unlink()
     (f / "000009.json").write_text("{}")
-    _expect(path, "frames/000009.json: its frame image frames/000009.png is missing")
+    assert Capture(path).indices == [0, 1, 2, 9]
+    _expect(path, "frames/000009.png: missing", 9)
 
 
 def test_writer_checks_and_refuses_to_clobber(tmp_path):
@@ -151,10 +156,38 @@ def test_writer_checks_and_refuses_to_clobber(tmp_path):
     with pytest.raises(CaptureError, match="already holds frames"):
         CaptureWriter(path, CAM)
     w = CaptureWriter(path, CAM, overwrite=True)
-    assert Capture(path).indices == []
+    _expect(path, "no NNNNNN.png frames")
     with pytest.raises(ValueError, match="shape"):
         w.write(0, np.zeros((10, 10), np.uint8))
     with pytest.raises(ValueError, match="uint16"):
         w.write(0, np.zeros((36, 64), np.uint8), depth_mm=np.zeros((36, 64), np.float32))
     with pytest.raises(ValueError, match="non-negative"):
         w.write(-1, np.zeros((36, 64), np.uint8))
+
+
+VECTORS = Path(__file__).resolve().parents[1] / "vectors" / "capture-folders"
+CASES = sorted(p.name for p in VECTORS.iterdir() if p.is_dir())
+
+
+def test_there_are_shared_cases():
+    assert len(CASES) >= 15
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_shared_case_gives_its_expected_verdict(case):
+    folder = VECTORS / case
+    want = json.loads((folder / "expected.json").read_text())
+    if isinstance(want["open"], dict):
+        with pytest.raises(CaptureError) as e:
+            Capture(folder)
+        assert want["open"]["error"] in str(e.value), str(e.value)
+        return
+    cap = Capture(folder)
+    assert cap.indices == [index for index, _ in want["frames"]]
+    for index, verdict in want["frames"]:
+        if verdict == "ok":
+            cap.frame(index)
+            continue
+        with pytest.raises(CaptureError) as e:
+            cap.frame(index)
+        assert verdict["error"] in str(e.value), f"frame {index}: {e.value}"

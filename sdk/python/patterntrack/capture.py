@@ -1,5 +1,7 @@
 """Capture folders: one on-disk format for the simulator, recorder, replayer and
-the firmware's file source (DESIGN.md, "Capture folder").
+the firmware's file source. The rule both readers (this one and
+firmware/src/sources/capture_folder.cpp) follow is docs/capture-folder.md; the
+shared cases are tests/vectors/capture-folders/.
 
 Layout
 ------
@@ -16,10 +18,12 @@ Layout
                               n . x = d in the IR camera frame, metres, |n| = 1
     frames/NNNNNN.json        optional: metadata and (from the simulator) truth
 
-NNNNNN is the frame index, zero-padded to at least 6 digits; indices need not be
-contiguous and are read in increasing order. Hidden files (".name") are ignored;
-any other file in frames/ that does not belong to a frame is an error, as are
-companion files without their frame PNG.
+NNNNNN is the frame index, zero-padded to 6 digits (more digits, no leading zero,
+from a million on); indices need not be contiguous and are read in increasing
+order. Hidden files (".name") are ignored; any other entry of frames/ makes the
+folder unusable (CaptureError when opened). A frame whose files break the rule
+(companion files without the frame PNG, a depth map of another size, |n| != 1,
+...) raises CaptureError when that frame is read.
 
 Frame metadata (frames/NNNNNN.json)
 -----------------------------------
@@ -28,8 +32,8 @@ An object; every key is optional for readers, the simulator and recorder write::
     "format":      "patterntrack-frame/1"
     "index":       frame index (int)
     "timestamp_s": module clock at the start of the first row's exposure, s
-    "exposure_s":  per-row exposure time, s
-    "row_time_s":  rolling-shutter line time (row r starts r * row_time_s later), s
+    "exposure_s":  per-row exposure time, s (0 .. 1000)
+    "row_time_s":  rolling-shutter line time (row r starts r * row_time_s later), s (0 .. 1)
     "slot":        emitter time slot the frame was captured in (int)
     "analog_gain", "bits": sensor settings of the frame
 
@@ -86,7 +90,13 @@ __all__ = [
 ]
 
 FRAME_FORMAT = "patterntrack-frame/1"
-_NAME = re.compile(r"^(\d{6,})(\.png|\.depth\.png|\.plane\.json|\.json)$")
+_NAME = re.compile(r"^(\d{6}|[1-9]\d{6,18})(\.png|\.depth\.png|\.plane\.json|\.json)$")
+# Checked metadata keys: (lowest, highest) finite value.
+_META_RANGES = {
+    "timestamp_s": (-9.2e9, 9.2e9),
+    "exposure_s": (0.0, 1000.0),
+    "row_time_s": (0.0, 1.0),
+}
 _PNG_SIG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -125,10 +135,10 @@ def _read_png(path: Path, rel: str) -> np.ndarray:
     if not data.startswith(_PNG_SIG):
         raise CaptureError(f"{rel}: not a PNG file")
     if b"IEND" not in data[-12:]:
-        raise CaptureError(f"{rel}: truncated PNG (no IEND chunk at the end)")
+        raise CaptureError(f"{rel}: corrupt or truncated PNG (no IEND chunk at the end)")
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if img is None:
-        raise CaptureError(f"{rel}: PNG cannot be decoded (corrupt data)")
+        raise CaptureError(f"{rel}: corrupt or truncated PNG (cannot be decoded)")
     return img
 
 
@@ -152,7 +162,7 @@ def _check_plane(obj, rel: str) -> dict:
         raise CaptureError(f"{rel}: 'n' must be 3 numbers and 'd' a number") from None
     if n.shape != (3,) or not np.isfinite(n).all() or not math.isfinite(d):
         raise CaptureError(f"{rel}: 'n' must be 3 finite numbers and 'd' finite")
-    if abs(np.linalg.norm(n) - 1.0) > 1e-6:
+    if abs(np.linalg.norm(n) - 1.0) > 1e-6:  # d is metres only along a unit normal
         raise CaptureError(f"{rel}: 'n' must be a unit vector (|n| = {np.linalg.norm(n):.6g})")
     return {"n": n, "d": d}
 
@@ -183,21 +193,11 @@ class Capture:
             if not m or not p.is_file():
                 raise CaptureError(
                     f"{self._rel(p)}: unexpected entry (frames/ holds NNNNNN.png, "
-                    ".depth.png, .plane.json and .json files only)"
+                    ".depth.png, .plane.json and .json files only, docs/capture-folder.md)"
                 )
-            idx = int(m.group(1))
-            if len(m.group(1)) > 6 and m.group(1).startswith("0"):
-                raise CaptureError(f"{self._rel(p)}: index padded beyond 6 digits")
-            kinds = parts.setdefault(idx, set())
-            if m.group(2) in kinds:
-                raise CaptureError(f"{self._rel(p)}: duplicate file for frame {idx}")
-            kinds.add(m.group(2))
-        for idx, kinds in sorted(parts.items()):
-            if ".png" not in kinds:
-                other = sorted(kinds)[0]
-                raise CaptureError(
-                    f"frames/{idx:06d}{other}: its frame image frames/{idx:06d}.png is missing"
-                )
+            parts.setdefault(int(m.group(1)), set()).add(m.group(2))
+        if not parts:
+            raise CaptureError(f"{self._rel(fdir)}: no NNNNNN.png frames")
         self.indices = sorted(parts)
         self._parts = parts
 
@@ -225,14 +225,18 @@ class Capture:
         cam = self.camera
         p = self._file(index, ".png")
         rel = self._rel(p)
+        if ".png" not in kinds:
+            raise CaptureError(f"{rel}: missing (its frame has other files but no image)")
         img = _read_png(p, rel)
         if img.ndim != 2:
-            raise CaptureError(f"{rel}: must be single-channel (mono), got {img.shape[2]} channels")
+            raise CaptureError(
+                f"{rel}: not a greyscale PNG without alpha ({img.shape[2]} channels)"
+            )
         if img.dtype not in (np.uint8, np.uint16):
             raise CaptureError(f"{rel}: must be 8- or 16-bit, got {img.dtype}")
         if img.shape != (cam.height, cam.width):
             raise CaptureError(
-                f"{rel}: size {img.shape[1]}x{img.shape[0]} does not match camera.json "
+                f"{rel}: size {img.shape[1]}x{img.shape[0]} differs from camera.json "
                 f"{cam.width}x{cam.height}"
             )
         depth = plane = None
@@ -242,7 +246,7 @@ class Capture:
             rel = self._rel(p)
             depth = _read_png(p, rel)
             if depth.ndim != 2 or depth.dtype != np.uint16:
-                raise CaptureError(f"{rel}: depth must be single-channel 16-bit millimetres")
+                raise CaptureError(f"{rel}: depth must be 16-bit greyscale millimetres")
             if depth.shape != img.shape:
                 raise CaptureError(
                     f"{rel}: size {depth.shape[1]}x{depth.shape[0]} is not the IR frame's "
@@ -257,16 +261,18 @@ class Capture:
             meta = _read_json(p, rel)
             if not isinstance(meta, dict):
                 raise CaptureError(f"{rel}: frame metadata must be a JSON object")
-            for k in ("timestamp_s", "exposure_s", "row_time_s"):
+            for k, (lo, hi) in _META_RANGES.items():
                 v = meta.get(k)
-                if v is not None and (
-                    isinstance(v, bool)
-                    or not isinstance(v, (int, float))
-                    or not math.isfinite(float(v))
-                ):
+                if v is None:
+                    continue
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                     raise CaptureError(f"{rel}: '{k}' must be a finite number, got {v!r}")
-            if "index" in meta and meta["index"] != index:
-                raise CaptureError(f"{rel}: 'index' is {meta['index']!r}, file name says {index}")
+                if not lo <= v <= hi:
+                    raise CaptureError(f"{rel}: '{k}' out of range ({lo:g} .. {hi:g})")
+            if "index" in meta and (isinstance(meta["index"], bool) or meta["index"] != index):
+                raise CaptureError(
+                    f"{rel}: 'index' is {meta['index']!r}, the file name says {index}"
+                )
             if "truth" in meta:
                 try:
                     truth_peers(meta)
