@@ -1,4 +1,5 @@
-"""Pattern model through the Python API: shape, geometry and refusal of bad files."""
+"""Pattern models through the Python API: shape, phases, geometry, provenance and
+refusal of bad files."""
 
 import json
 import subprocess
@@ -8,6 +9,9 @@ from pathlib import Path
 import numpy as np
 import patterntrack as pt
 import pytest
+from patterntrack import pattern_geometry as pg
+
+EDITED_PHASE = "rows-2-6-10-14"  # the phase the malformed-file tests edit (and load)
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +33,10 @@ def test_squares_are_81_with_fixed_winding(model):
     plane = model.plane
     right = plane[sq[:, 1]] - plane[sq[:, 0]]
     down = plane[sq[:, 3]] - plane[sq[:, 0]]
-    np.testing.assert_allclose(right, np.tile([1.0, 0.0], (81, 1)), atol=1e-9)
-    np.testing.assert_allclose(down, np.tile([0.0, 1.24], (81, 1)), atol=1e-9)
+    # 1 dx by 2 dy; the minigrid turns (a few mrad) tilt them slightly
+    np.testing.assert_allclose(np.linalg.norm(right, axis=1), 1.0, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(down, axis=1), 1.24, atol=1e-9)
+    assert np.all(np.abs(right[:, 1]) < 0.02) and np.all(np.abs(down[:, 0]) < 0.03)
 
 
 def test_grid_index_covers_nine_minigrids(model):
@@ -39,17 +45,60 @@ def test_grid_index_covers_nine_minigrids(model):
     assert sorted(set(g[:, 3])) == [2, 6, 10, 14]
 
 
+@pytest.mark.parametrize("name", ["iphone-lidar", "iphone-lidar-published"])
+def test_every_phase_and_all_load(name):
+    path = str(pt.data_path(f"{name}.json"))
+    for k in range(4):
+        m = pt.PatternModel.from_file(path, pg.phase_name(k))
+        assert len(m) == 144 and m.squares.shape == (81, 4)
+        assert np.all(m.grid_index[:, 3] % 4 == k)
+    full = pt.PatternModel.from_file(path, "all")
+    assert len(full) == 576 and full.squares.shape == (324, 4)
+    np.testing.assert_array_equal(full.grid_index[:, 0], np.arange(576))
+
+
+def test_published_model_is_a_named_alternative():
+    assert {"iphone-lidar", "iphone-lidar-published"} <= set(pt.builtin_patterns())
+    pub = pt.PatternModel.builtin("iphone-lidar-published", "all")
+    assert pub.name == "iphone-lidar-published"
+    np.testing.assert_allclose(pub.rays, pg.LatticeGeometry().rays(), atol=1e-14)
+
+
+def test_builtin_is_the_refit_with_provenance_and_sigmas():
+    j = json.loads(pt.data_path("iphone-lidar.json").read_text())
+    p = j["parameters"]
+    for key in ("minigrid_step_x", "minigrid_step_y", "minigrid_turns_mrad"):
+        assert p[key]["determined_by"] == "fit" and p[key]["sigma"] is not None
+    for key in ("x0", "y0", "sphere_scale", "dy"):
+        assert p[key]["determined_by"] == "published" and p[key]["sigma"] is None
+    assert "centre offset" in j["provenance"]["cannot_determine"]
+    assert len(j["provenance"]["data_used"]) == 2
+    # the refit moves the rays by about a milliradian (the issue's ~1.4 mrad RMS)
+    fitted = pt.PatternModel.builtin("iphone-lidar", "all").rays
+    off = pg.angular_rms_mrad(fitted, pg.LatticeGeometry().rays())
+    assert 0.3 < off < 5.0
+    # its rays are what its parameters say
+    np.testing.assert_allclose(fitted, pg.geometry_from_parameters(p).rays(), atol=1e-14)
+
+
 def test_unknown_builtin_lists_the_available_ones():
-    with pytest.raises(ValueError, match="iphone-lidar"):
+    with pytest.raises(ValueError, match="iphone-lidar-published"):
         pt.PatternModel.builtin("quest-3")
 
 
-def test_generator_output_matches_shipped_file(tmp_path):
-    """The shipped model is exactly what the generator writes (no hand edits)."""
+def test_generator_output_matches_shipped_files(tmp_path):
+    """The shipped models are exactly what the generator writes (no hand edits)."""
     gen = Path(__file__).resolve().parents[2] / "patterns" / "generate_iphone_lidar.py"
-    out = tmp_path / "gen.json"
-    subprocess.run([sys.executable, str(gen), "--out", str(out)], check=True, capture_output=True)
-    assert json.loads(out.read_text()) == json.loads(pt.data_path("iphone-lidar.json").read_text())
+    subprocess.run(
+        [sys.executable, str(gen), "--out-dir", str(tmp_path)], check=True, capture_output=True
+    )
+    for name in ("iphone-lidar", "iphone-lidar-published"):
+        written = json.loads((tmp_path / f"{name}.json").read_text())
+        assert written == json.loads(pt.data_path(f"{name}.json").read_text()), name
+
+
+def _phase(j):
+    return next(p for p in j["phases"] if p["name"] == EDITED_PHASE)
 
 
 @pytest.mark.parametrize(
@@ -60,7 +109,7 @@ def test_generator_output_matches_shipped_file(tmp_path):
             "lattice[0].ray is not a unit vector",
         ),
         (lambda j: j.pop("phases"), 'has no "phases"'),
-        (lambda j: j["phases"][0]["squares"][3].pop(), "squares[3] does not have 4 corners"),
+        (lambda j: _phase(j)["squares"][3].pop(), "squares[3] does not have 4 corners"),
     ],
 )
 def test_malformed_file_names_file_and_problem(tmp_path, edit, message):
@@ -69,7 +118,7 @@ def test_malformed_file_names_file_and_problem(tmp_path, edit, message):
     bad = tmp_path / "bad-model.json"
     bad.write_text(json.dumps(j))
     with pytest.raises(ValueError) as e:
-        pt.PatternModel.from_file(str(bad))
+        pt.PatternModel.from_file(str(bad), EDITED_PHASE)
     assert "bad-model.json" in str(e.value) and message in str(e.value)
 
 

@@ -125,7 +125,8 @@ PatternModel PatternModel::from_json_text(const std::string& text, const std::st
     c.fail(std::string("is not valid JSON (truncated?): ") + e.what());
   }
   const json& format = c.field(root, "format", "file");
-  c.require(format.is_string() && format.get<std::string>() == kFormat,
+  c.require(format.is_string() && (format.get<std::string>() == kFormat ||
+                                   format.get<std::string>() == "patterntrack-pattern/2"),
             std::string("format is not \"") + kFormat + "\"");
 
   PatternModel m;

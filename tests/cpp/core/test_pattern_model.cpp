@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 
 #include "patterntrack/pattern_model.h"
@@ -22,9 +23,9 @@ std::string read_text(const std::string& path) {
   return s.str();
 }
 
-std::string load_error(const std::string& text) {
+std::string load_error(const std::string& text, const std::string& phase = "") {
   try {
-    pt::PatternModel::from_json_text(text, "bad.json");
+    pt::PatternModel::from_json_text(text, "bad.json", phase);
   } catch (const pt::PatternModelError& e) {
     return e.what();
   }
@@ -42,6 +43,22 @@ TEST(PatternModel, BuiltinIphoneHasPublishedShape) {
   std::set<int> rows;
   for (const auto& d : m.dots()) rows.insert(d.row);
   EXPECT_EQ(rows, (std::set<int>{2, 6, 10, 14}));
+}
+
+TEST(PatternModel, EveryPhaseAndTheWholeLatticeLoad) {
+  for (int k = 0; k < 4; ++k) {
+    const std::string name = "rows-" + std::to_string(k) + "-" + std::to_string(k + 4) + "-" +
+                             std::to_string(k + 8) + "-" + std::to_string(k + 12);
+    const auto m = pt::PatternModel::from_file(kIphone, name);
+    ASSERT_EQ(m.size(), 144u) << name;
+    EXPECT_EQ(m.squares().size(), 81u) << name;
+    for (const auto& d : m.dots()) EXPECT_EQ(d.row % 4, k) << name;
+  }
+  const auto all = pt::PatternModel::from_file(kIphone, "all");
+  ASSERT_EQ(all.size(), 576u);
+  EXPECT_EQ(all.squares().size(), 324u);
+  for (std::size_t i = 0; i < all.size(); ++i)
+    EXPECT_EQ(all.dots()[i].lattice_id, static_cast<int>(i));
 }
 
 TEST(PatternModel, UnitSquareSpansPublishedPitch) {
@@ -86,12 +103,21 @@ TEST(PatternModel, TruncatedFileIsRefused) {
   EXPECT_NE(err.find("not valid JSON"), std::string::npos) << err;
 }
 
+// The phase the malformed-file tests edit, and load explicitly.
+const std::string kEditedPhase = "rows-2-6-10-14";
+
+nlohmann::json& edited_phase(nlohmann::json& j) {
+  for (auto& p : j["phases"])
+    if (p["name"] == kEditedPhase) return p;
+  throw std::runtime_error("built-in model has no phase " + kEditedPhase);
+}
+
 // Edits the built-in model as JSON and returns the loader's message.
 template <typename Edit>
 std::string error_after(Edit edit) {
   auto j = nlohmann::json::parse(read_text(kIphone));
   edit(j);
-  return load_error(j.dump());
+  return load_error(j.dump(), kEditedPhase);
 }
 
 TEST(PatternModel, NonUnitRayIsRefused) {
@@ -112,25 +138,25 @@ TEST(PatternModel, DuplicateDotIsRefused) {
 
 TEST(PatternModel, RepeatedPhaseDotIsRefused) {
   const auto err = error_after(
-      [](auto& j) { j["phases"][0]["lattice_ids"][1] = j["phases"][0]["lattice_ids"][0]; });
+      [](auto& j) { edited_phase(j)["lattice_ids"][1] = edited_phase(j)["lattice_ids"][0]; });
   EXPECT_NE(err.find("repeats dot"), std::string::npos) << err;
 }
 
 TEST(PatternModel, SquareOutsideThePhaseIsRefused) {
-  const auto err = error_after([](auto& j) { j["phases"][0]["squares"][0][2] = 999; });
+  const auto err = error_after([](auto& j) { edited_phase(j)["squares"][0][2] = 999; });
   EXPECT_NE(err.find("squares[0] names a dot outside the phase"), std::string::npos) << err;
 }
 
 TEST(PatternModel, BrokenWindingIsRefused) {
   const auto err = error_after([](auto& j) {
-    auto& s = j["phases"][0]["squares"][5];
+    auto& s = edited_phase(j)["squares"][5];
     std::swap(s[0], s[1]);
   });
   EXPECT_NE(err.find("squares[5]"), std::string::npos) << err;
 }
 
 TEST(PatternModel, SquareAcrossMinigridsIsRefused) {
-  const auto err = error_after([](auto& j) { j["phases"][0]["squares"][0][2] = 21; });
+  const auto err = error_after([](auto& j) { edited_phase(j)["squares"][0][2] = 21; });
   EXPECT_NE(err.find("squares[0]"), std::string::npos) << err;
 }
 
