@@ -1,4 +1,5 @@
-"""`patterntrack calibrate`: camera intrinsics and the IR-to-phone camera extrinsic."""
+"""`patterntrack calibrate`: camera intrinsics, the IR-to-phone camera extrinsic, and
+the LiDAR dot-pattern model."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from patterntrack.camera import Camera, CameraError
 
-from . import pairing_store
+from . import calibrate_pattern, pairing_store
 from .calib import board as boards
 from .calib.extrinsics import calibrate_stereo
 from .calib.intrinsics import MODELS, CalibrationError, calibrate
@@ -45,8 +46,9 @@ def _size_arg(text: str) -> tuple[int, int]:
 def register(sub) -> None:
     p = sub.add_parser(
         "calibrate",
-        help="calibrate the module's IR camera (intrinsics) or IR-to-phone extrinsic",
-        description="Camera calibration from checkerboard photos.",
+        help="calibrate the IR camera (intrinsics), IR-to-phone extrinsic or the dot pattern",
+        description="Camera calibration from checkerboard photos; pattern-model "
+        "calibration from photos of the projected dots.",
     )
     csub = p.add_subparsers(dest="what", metavar="WHAT", required=True)
 
@@ -140,6 +142,7 @@ def register(sub) -> None:
     )
     pe.add_argument("-o", "--out", type=Path, help="also write T_phone_ir as JSON to this file")
     pe.set_defaults(func=run_extrinsics)
+    calibrate_pattern.register(csub)
 
 
 def _collect(paths: list[Path]) -> list[Path]:
