@@ -17,5 +17,6 @@ endforeach()
 pt_target_defaults(_core)
 
 install(TARGETS _core LIBRARY DESTINATION patterntrack)
-install(FILES ${PT_PATTERNS_DIR}/iphone-lidar.json ${PT_PATTERNS_DIR}/devices.json
+install(FILES ${PT_PATTERNS_DIR}/iphone-lidar.json ${PT_PATTERNS_DIR}/iphone-lidar-published.json
+              ${PT_PATTERNS_DIR}/devices.json
         DESTINATION patterntrack/patterns)
