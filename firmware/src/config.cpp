@@ -62,7 +62,7 @@ const std::vector<Field<DaemonConfig>>& top_fields() {
   };
   return f;
 }
-const CustomKey kLogLevel{"log_level", "\"info\"", "error | warn | info | debug",
+const CustomKey kLogLevel{"log_level", "\"info\"", "error, warn, info, debug",
                           "least severe message logged"};
 
 const std::vector<Field<CameraSourceConfig>>& camera_fields() {
@@ -143,7 +143,7 @@ const std::vector<Field<LifterParams>>& lifter_fields() {
   };
   return f;
 }
-const CustomKey kPlane{"lifter.plane", "none", "|n| > 0",
+const CustomKey kPlane{"lifter.plane", "none", "n non-zero",
                        "`{\"n\": [nx,ny,nz], \"d\": d}` fixed surface until the host sends one"};
 
 const std::vector<Field<LinkParams>>& link_fields() {
@@ -160,7 +160,7 @@ const std::vector<Field<LinkParams>>& link_fields() {
   return f;
 }
 
-const CustomKey kSlotMode{"slot_clock.mode", "\"off\"", "off | phase_lock | trigger",
+const CustomKey kSlotMode{"slot_clock.mode", "\"off\"", "off, phase_lock, trigger",
                           "`phase_lock` (OV5647), `trigger` (IMX296 + GPIO)"};
 const std::vector<Field<SlotSchedule>>& schedule_fields() {
   using C = SlotSchedule;
@@ -224,7 +224,7 @@ std::string limits_text(const Field<S>& f) {
   if (f.choices) {
     std::string c = f.choices;
     std::string out;
-    for (char ch : c) out += ch == '|' ? std::string(" | ") : std::string(1, ch);
+    for (char ch : c) out += ch == '|' ? std::string(", ") : std::string(1, ch);
     return out;
   }
   return std::visit(

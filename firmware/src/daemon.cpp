@@ -237,14 +237,6 @@ Daemon::Daemon(const DaemonOptions& opt, DaemonConfig config)
     throw StartError(2, e.what());
   }
 
-  // A link that cannot be opened now fails the start (a wrong path, a missing
-  // device) instead of a run that delivers nothing; later failures reconnect.
-  {
-    auto probe = make_transport(link_spec_, cfg_.link.write_timeout_ms, cfg_.link.hid_report_bytes);
-    if (!probe->open(&err)) throw StartError(1, "cannot open link " + opt_.link + ": " + err);
-    probe->close();
-  }
-
   try {
     source_ = make_source(source_spec_, cfg_, opt_.once);
     source_->start();
@@ -267,6 +259,14 @@ Daemon::Daemon(const DaemonOptions& opt, DaemonConfig config)
     }
   } catch (const std::exception& e) {
     throw StartError(2, std::string("cannot set up the detector: ") + e.what());
+  }
+
+  // A link that cannot be opened now fails the start (a wrong path, a missing
+  // device) instead of a run that delivers nothing; later failures reconnect.
+  {
+    auto probe = make_transport(link_spec_, cfg_.link.write_timeout_ms, cfg_.link.hid_report_bytes);
+    if (!probe->open(&err)) throw StartError(1, "cannot open link " + opt_.link + ": " + err);
+    probe->close();
   }
 
   link_ = std::make_unique<Link>(link_spec_, cfg_.link, make_encoder(link_spec_, cfg_.link));
@@ -350,8 +350,7 @@ int Daemon::run(const std::atomic<bool>& stop) {
       break;
     }
   }
-  const int code = finish();
-  return ended || unreadable_ ? code : 0;
+  return finish(ended || unreadable_);
 }
 
 void Daemon::apply(HostChanges ch) {
@@ -395,11 +394,7 @@ void Daemon::on_bad_frame(const std::string& error, int64_t now_ns) {
   ++bad_in_a_row_;
   bad_frame_log_.event("bad frame", "skipping bad frame: " + error, now_ns);
   // A folder pass of nothing but bad frames: no frame will ever be good.
-  if (folder_source_ && bad_in_a_row_ >= folder_source_->frames()) {
-    PT_ERROR("every frame of " << source_->name() << " is bad (" << bad_in_a_row_
-                               << " in a row, the whole folder): nothing to deliver");
-    unreadable_ = true;
-  }
+  if (folder_source_ && bad_in_a_row_ >= folder_source_->frames()) unreadable_ = true;
   on_tick(now_ns);
 }
 
@@ -488,7 +483,7 @@ void Daemon::send_status(int64_t now) {
   if (!link_->send_message(cfg_.module_id, s, &err)) PT_WARN(err);
 }
 
-int Daemon::finish() {
+int Daemon::finish(bool finite) {
   source_->stop();
   link_->stop();
   const int64_t now = monotonic_now_ns();
@@ -503,7 +498,12 @@ int Daemon::finish() {
                      << " frames to the link, " << ls.sent << " messages sent, " << ls.dropped
                      << " dropped, " << ls.reconnects << " reconnects, " << restarts_
                      << " camera restarts");
-  if (unreadable_) return 1;
+  if (unreadable_) {
+    PT_ERROR("nothing delivered: every frame of " << source_->name() << " is bad (" << bad_in_a_row_
+                                                  << " in a row, the whole folder)");
+    return 1;
+  }
+  if (!finite) return 0;  // stopped by a signal: nothing was left undone
   if (captured_ == 0) {
     PT_ERROR("nothing delivered: no frame of " << source_->name() << " could be read ("
                                                << bad_frames_ << " bad)");

@@ -86,7 +86,9 @@ class Daemon {
  private:
   void announce();
   void send_status(int64_t now_ns);
-  int finish();  // stops the stages, logs the summary, the exit code of a finite run
+  // Stops the stages and logs the summary; the exit code (a finite run that
+  // delivered nothing: 1).
+  int finish(bool finite);
 
   DaemonOptions opt_;
   DaemonConfig cfg_;

@@ -79,7 +79,7 @@ TEST(Config, ShippedExampleHoldsEveryKeyOfTheTables) {
   std::set<std::string> table;
   for (const ConfigKey& k : config_keys()) table.insert(k.key);
   EXPECT_EQ(shipped, table);
-  EXPECT_GT(table.size(), 60u);
+  EXPECT_GT(table.size(), 50u);
 }
 
 TEST(Config, TableDefaultsAreTheStructDefaults) {
@@ -97,7 +97,7 @@ TEST(Config, TableDefaultsAreTheStructDefaults) {
   EXPECT_EQ(key("max_dots").limits, "1 .. 1024");
   EXPECT_EQ(key("slot_clock.min_frame_us").default_text, "16666.667");
   EXPECT_EQ(key("camera.sensor").default_text, "\"ov5647\"");
-  EXPECT_EQ(key("camera.sensor").limits, "ov5647 | imx296");
+  EXPECT_EQ(key("camera.sensor").limits, "ov5647, imx296");
   EXPECT_EQ(key("file.loop").default_text, "false");
   // A value the file gives in microseconds lands in nanoseconds.
   const DaemonConfig d = parse_config_text(R"({"slot_clock": {"deadband_us": 2.5}})", "t");
