@@ -14,6 +14,10 @@ Frames with at least 12 visible peer dots count. A frame's pose is good when it
 is within 10 cm and 5 deg of the truth. Times are the C++ solver's CPU time per
 call on the calling thread (one core; robust to other load on the machine),
 median over frames.
+
+`patterntrack bench --independent` runs the robustness bench instead
+(patterntrack.robustness: scenes drawn by separate code with broader ranges);
+`--report` runs it on the seeds reserved for reported figures.
 """
 
 from __future__ import annotations
@@ -55,11 +59,57 @@ def register(sub) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="estimator option for the single-frame search (repeatable), "
+        help="estimator or tracker option (a PoseOptions field, repeatable), "
         "e.g. thorough_max_squares=48",
     )
     p.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
+    g = p.add_argument_group("independent scenes (patterntrack.robustness)")
+    g.add_argument(
+        "--independent",
+        action="store_true",
+        help="run the robustness bench on independently drawn scenes instead of the study grid",
+    )
+    g.add_argument(
+        "--report",
+        action="store_true",
+        help="with --independent: use the seeds reserved for reported figures (1000-1999, "
+        "default 1000) and the shipped options; tuning runs refuse those seeds",
+    )
+    g.add_argument("--scenes", type=int, default=600, help="single-frame scenes (default 600)")
+    g.add_argument("--sequences", type=int, default=20, help="tracked sequences (default 20)")
+    g.add_argument(
+        "--sequence-frames", type=int, default=60, help="frames per sequence (default 60, 2 s)"
+    )
     p.set_defaults(func=run)
+
+
+def _run_independent(args, est_opts: dict) -> int:
+    import patterntrack as pt
+    from patterntrack.robustness import bench as rb
+    from patterntrack.robustness.seeds import DEFAULT_REPORT_SEED
+
+    seed = DEFAULT_REPORT_SEED if args.report and args.seed == 0 else args.seed
+    if min(args.scenes, args.sequences, args.sequence_frames) < 0:
+        raise CommandError("--scenes, --sequences and --sequence-frames must be >= 0")
+    model = pt.PatternModel.builtin("iphone-lidar")
+    try:
+        res = rb.run_bench(
+            model,
+            seed,
+            report=args.report,
+            frames=args.scenes,
+            sequences=args.sequences,
+            sequence_frames=args.sequence_frames,
+            min_dots=args.min_dots,
+            options=est_opts or None,
+        )
+    except ValueError as e:
+        raise CommandError(str(e)) from None
+    rb.print_figures(res)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(res, fh, indent=1)
+    return 0
 
 
 def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
@@ -142,6 +192,10 @@ def run(args) -> int:
             raise CommandError(f"--option must be KEY=NUMBER, got {kv!r}") from None
         if not sep:
             raise CommandError(f"--option must be KEY=NUMBER, got {kv!r}")
+    if args.report and not args.independent:
+        raise CommandError("--report goes with --independent")
+    if args.independent:
+        return _run_independent(args, est_opts)
     model = pt.PatternModel.builtin("iphone-lidar")
     try:
         pt.estimate_pose(np.array([[0.0, 0.0, 1.0]] * 5), model, est_opts or None)
@@ -163,7 +217,7 @@ def run(args) -> int:
     t_start = time.perf_counter()
     for cell in cells:
         scene = scenes.scene_by_name("study:" + cell.key)
-        tracker = pt.Tracker(model)
+        tracker = pt.Tracker(model, est_opts or None)
         c_elig = c_good = c_tgood = 0
         for sf in scene.frames(args.frames, args.seed, opts, sensor):
             frames_total += 1
