@@ -6,8 +6,10 @@ add_library(pt_pose
   src/pattern_index.cpp
   src/candidate_squares.cpp
   src/hypothesis_scorer.cpp
+  src/local_surface.cpp
   src/pose_refiner.cpp
   src/pose_estimator.cpp
+  src/pose_options.cpp
   src/tracker.cpp
   src/device_model.cpp
 )

@@ -96,3 +96,135 @@ def test_device_pose_composes_the_projector_extrinsic(model):
     assert "iphone-13-pro" in pt.builtin_devices()
     with pytest.raises(ValueError, match="available"):
         pt.DeviceModel.builtin("no-such-phone")
+
+
+def _study_points(model, sigma=0.001):
+    vis, T_vp = _study_frame(model)
+    rng = np.random.default_rng(0)
+    return vis.points_viewer + rng.normal(0, sigma, vis.points_viewer.shape), T_vp
+
+
+def test_more_points_than_max_points_is_not_ok(model):
+    pts, _ = _study_points(model)
+    est = pt.estimate_pose(pts, model, {"max_points": len(pts) - 1})
+    assert not est.ok
+    assert "too many points" in est.reason and "max_points" in est.reason
+    assert est.matches.shape == (len(pts),) and (est.matches == -1).all()
+    assert pt.estimate_pose(pts, model, {"max_points": len(pts)}).ok
+    big = np.random.default_rng(1).uniform(-1, 1, (pt.PoseOptions().max_points + 1, 3))
+    big[:, 2] += 2.0
+    est = pt.estimate_pose(big, model)
+    assert not est.ok and "too many points" in est.reason
+    assert est.cpu_time_s < 0.05  # refused before any search (a bound, not a timing target)
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("max_rms", float("nan"), "max_rms: must be finite"),
+        ("depth_sigma_rel", -0.001, "depth_sigma_rel: must be in"),
+        ("good_fraction", 1.5, "good_fraction: must be in"),
+        ("refine_iterations", 2.5, "refine_iterations: is a count"),
+        ("use_symmetry", 3, "use_symmetry: is a flag"),
+        ("alpha", 0.0, "alpha: must be in \\(0, 1\\]"),
+        ("max_speed", float("inf"), "max_speed: must be finite"),
+        ("thorough_max_squares", "many", "thorough_max_squares: expected a number"),
+    ],
+)
+def test_bad_options_are_refused_naming_the_field(model, field, value, message):
+    with pytest.raises(ValueError, match=message):
+        pt.PoseOptions(**{field: value})
+    with pytest.raises(ValueError, match=message):
+        pt.estimate_pose(np.ones((5, 3)), model, {field: value})
+    with pytest.raises(ValueError, match=message):
+        pt.Tracker(model, {field: value})
+    opts = pt.PoseOptions()
+    with pytest.raises(ValueError, match=message):
+        setattr(opts, field, value)
+
+
+def test_options_relations_are_checked(model):
+    with pytest.raises(ValueError, match="fast_min_squares: must be at most"):
+        pt.PoseOptions(fast_min_squares=9, fast_max_squares=8)
+    with pytest.raises(ValueError, match="min_points: must be at most max_points"):
+        pt.estimate_pose(np.ones((5, 3)), model, {"min_points": 100, "max_points": 50})
+
+
+def test_pose_options_expose_every_field_with_limits_and_units():
+    fields = pt.PoseOptions.fields()
+    names = [f["name"] for f in fields]
+    assert len(names) == len(set(names))
+    opts = pt.PoseOptions()
+    d = opts.to_dict()
+    assert list(d) == names
+    for f in fields:
+        assert f["min"] <= f["default"] <= f["max"], f
+        assert getattr(opts, f["name"]) == f["default"]
+        assert f["help"]
+    # The tracker's settings and the estimator's noise model are all there.
+    for name in ("max_speed", "twin_switch", "research_margin", "max_turn_rate", "depth_sigma_rel"):
+        assert name in d
+    assert sum(1 for f in fields if f["unit"] == "m/s") >= 1
+    o = pt.PoseOptions(depth_sigma_rel=0.005, thorough_max_squares=40)
+    assert o.depth_sigma_rel == 0.005 and o.thorough_max_squares == 40
+    assert "depth_sigma_rel=0.005" in repr(o)
+
+
+def test_options_object_and_dict_give_the_same_estimate(model):
+    pts, T_vp = _study_points(model)
+    a = pt.estimate_pose(pts, model, pt.PoseOptions(depth_sigma_const=0.004))
+    b = pt.estimate_pose(pts, model, {"depth_sigma_const": 0.004})
+    assert a.ok and b.ok
+    assert np.array_equal(a.R, b.R) and np.array_equal(a.t, b.t)
+    tr = pt.Tracker(model, pt.PoseOptions(max_speed=3.0), alpha=0.9)
+    assert tr.update(pts, 0.0).ok
+
+
+_LONG_ESTIMATE = r"""
+import sys, time
+import numpy as np
+import patterntrack as pt
+model = pt.PatternModel.builtin("iphone-lidar")
+rng = np.random.default_rng(0)
+# A dense lattice of points fits many squares; an exhaustive search over all of them.
+g = np.stack(np.meshgrid(np.arange(60), np.arange(60)), -1).reshape(-1, 2) * 0.011
+pts = np.column_stack([g - g.mean(0), np.full(len(g), 1.2)]) + rng.normal(0, 2e-4, (len(g), 3))
+opts = {"squares_max_candidates": 1000000, "thorough_max_squares": 1000000,
+        "fast_max_squares": 1000000, "thorough_min_squares": 1000000,
+        "fast_min_squares": 1000000, "thorough_classes_expanded": 1000000,
+        "thorough_quick_refine": 1000}
+print("start", flush=True)
+t0 = time.monotonic()
+try:
+    pt.estimate_pose(pts, model, opts)
+    print("returned", time.monotonic() - t0, flush=True)
+except KeyboardInterrupt:
+    print("interrupted", time.monotonic() - t0, flush=True)
+    sys.exit(3)
+"""
+
+
+def test_ctrl_c_interrupts_a_long_estimate():
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _LONG_ESTIMATE], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout.readline().strip() == "start"
+        time.sleep(1.5)  # well inside the search (it runs for minutes)
+        assert proc.poll() is None, "the estimate ended before the interrupt"
+        sent = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=10)
+        waited = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 3, out
+    assert out.startswith("interrupted"), out
+    assert waited < 5.0

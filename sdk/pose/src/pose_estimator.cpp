@@ -8,6 +8,7 @@
 
 #include "patterntrack/pose/hypothesis_scorer.h"
 #include "patterntrack/pose/p4p.h"
+#include "patterntrack/pose/pose_options.h"
 
 namespace pt::pose {
 namespace {
@@ -62,7 +63,21 @@ void validate_points(const Eigen::Matrix3Xd& points) {
 }
 
 PoseEstimator::PoseEstimator(const PatternModel& model, EstimatorOptions options)
-    : index_(model), opt_(std::move(options)) {}
+    : index_(model), opt_(std::move(options)) {
+  validate(opt_);
+  // One noise model for the estimator: the quick refinement weighs points as the final one.
+  opt_.quick.pixel_sigma_rad = opt_.refine.pixel_sigma_rad;
+  opt_.quick.depth_sigma_const = opt_.refine.depth_sigma_const;
+  opt_.quick.depth_sigma_rel = opt_.refine.depth_sigma_rel;
+  opt_.quick.floor_sigma_rad = opt_.refine.floor_sigma_rad;
+  opt_.surface.depth_sigma_const = opt_.refine.depth_sigma_const;
+  opt_.surface.depth_sigma_rel = opt_.refine.depth_sigma_rel;
+}
+
+Eigen::Matrix3Xd PoseEstimator::on_surface(const Eigen::Matrix3Xd& points) const {
+  if (!opt_.surface.enabled) return points;
+  return fit_local_surface(points, opt_.surface).points;
+}
 
 // Adds f to `full` unless a result with the same pose is there; that one then keeps
 // the lower cost of the two.
@@ -80,6 +95,11 @@ bool PoseEstimator::admit(const Eigen::Matrix3Xd& P, PoseEstimate& est) const {
   validate_points(P);
   const int n = static_cast<int>(P.cols());
   est.matches.assign(n, -1);
+  if (n > opt_.max_points) {
+    est.reason = "too many points: " + std::to_string(n) + " > max_points " +
+                 std::to_string(opt_.max_points) + " (decimate, or raise max_points)";
+    return false;
+  }
   if (n >= opt_.min_points) return true;
   est.reason = "too few dots: " + std::to_string(n) + " < " + std::to_string(opt_.min_points);
   return false;
@@ -104,26 +124,38 @@ void PoseEstimator::take(const RefineResult& r, const std::string& what, PoseEst
     est.ok = true;
 }
 
-PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P, bool thorough_if_unsettled) const {
+PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& measured, bool thorough_if_unsettled,
+                                     const StopRequested& stop) const {
   const Stopwatch watch;
+  StopPoll poll(stop);
   PoseEstimate est;
-  const int n = static_cast<int>(P.cols());
-  if (!admit(P, est)) {
+  const int n = static_cast<int>(measured.cols());
+  if (!admit(measured, est)) {
     watch.stamp(est);
     return est;
   }
+  const Eigen::Matrix3Xd P = on_surface(measured);
   const std::vector<std::array<int, 4>> quads = candidate_squares(P, opt_.squares);
   if (quads.empty()) {
     est.reason = "no candidate square among the dots";
     watch.stamp(est);
     return est;
   }
-  std::vector<RefineResult> full = search(P, quads, opt_.fast, est);
+  std::vector<RefineResult> full = search(P, quads, opt_.fast, est, poll);
   const bool settled = !full.empty() && full[0].inliers >= opt_.good_fraction * n &&
                        full[0].cost <= opt_.settled_cost;
   if (!settled && thorough_if_unsettled) {
-    for (RefineResult& f : search(P, quads, opt_.thorough, est)) add_distinct(full, std::move(f));
+    for (RefineResult& f : search(P, quads, opt_.thorough, est, poll))
+      add_distinct(full, std::move(f));
     sort_by_cost(full);
+  }
+  if (poll.stopped()) {
+    est = PoseEstimate{};
+    est.matches.assign(n, -1);
+    est.cancelled = true;
+    est.reason = "cancelled";
+    watch.stamp(est);
+    return est;
   }
   if (full.empty()) {
     est.reason = "no hypothesis explains " + std::to_string(coarse_needed(n)) + " of " +
@@ -149,10 +181,12 @@ void PoseEstimator::take_best(const std::vector<RefineResult>& full, const std::
   est.ambiguity = ru.cost > 0.0 ? std::min(1.0, full[0].cost / ru.cost) : 1.0;
 }
 
-PoseEstimate PoseEstimator::relabellings_of(const Eigen::Matrix3Xd& P, const Rigid& T_vp) const {
+PoseEstimate PoseEstimator::relabellings_of(const Eigen::Matrix3Xd& measured,
+                                            const Rigid& T_vp) const {
   const Stopwatch watch;
   PoseEstimate est;
-  if (admit(P, est)) {
+  if (admit(measured, est)) {
+    const Eigen::Matrix3Xd P = on_surface(measured);
     std::vector<RefineResult> full;
     RefineResult b = refine_pose(index_, P, T_vp.inverse(), opt_.refine);
     if (b.ok) full.push_back(std::move(b));
@@ -172,8 +206,8 @@ int PoseEstimator::coarse_needed(int n) const {
 
 std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
                                                 const std::vector<std::array<int, 4>>& quads,
-                                                const SearchEffort& effort,
-                                                PoseEstimate& est) const {
+                                                const SearchEffort& effort, PoseEstimate& est,
+                                                StopPoll& poll) const {
   const int n = static_cast<int>(P.cols());
   const double p4_gate = opt_.max_fourth_angle * index_.pitch();
   // Coarse hypotheses come from one noisy square: far dots may miss; ask less of them.
@@ -204,7 +238,7 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
 
   int tried = 0;
   for (const auto& quad : quads) {
-    if (tried >= effort.max_squares) break;
+    if (tried >= effort.max_squares || poll.stopped()) break;
     ++tried;
     ++est.squares_tried;
     pool.clear();
@@ -276,12 +310,12 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
   sort_by_cost(refined);
   std::vector<RefineResult> full;
   for (const RefineResult& q : refined) {
-    if (static_cast<int>(full.size()) >= effort.full_refine) break;
+    if (static_cast<int>(full.size()) >= effort.full_refine || poll.stopped()) break;
     RefineResult f = refine_pose(index_, P, q.T_projector_viewer, opt_.refine);
     if (f.ok) add_distinct(full, std::move(f));
   }
   sort_by_cost(full);
-  if (opt_.relabel_radius > 0 && !full.empty()) relabel_sweep(P, full);
+  if (opt_.relabel_radius > 0 && !full.empty() && !poll.stopped()) relabel_sweep(P, full);
   return full;
 }
 
@@ -351,11 +385,12 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
   sort_by_cost(full);
 }
 
-PoseEstimate PoseEstimator::refine_from(const Eigen::Matrix3Xd& P, const Rigid& T_vp,
+PoseEstimate PoseEstimator::refine_from(const Eigen::Matrix3Xd& measured, const Rigid& T_vp,
                                         double first_tolerance) const {
   const Stopwatch watch;
   PoseEstimate est;
-  if (admit(P, est)) {
+  if (admit(measured, est)) {
+    const Eigen::Matrix3Xd P = on_surface(measured);
     RefineOptions ro = opt_.refine;
     ro.match_tolerance_first = first_tolerance;
     take(refine_pose(index_, P, T_vp.inverse(), ro), "refined prior", est);
@@ -364,13 +399,14 @@ PoseEstimate PoseEstimator::refine_from(const Eigen::Matrix3Xd& P, const Rigid& 
   return est;
 }
 
-PoseEstimate PoseEstimator::twin_of(const Eigen::Matrix3Xd& P, const PoseEstimate& e) const {
+PoseEstimate PoseEstimator::twin_of(const Eigen::Matrix3Xd& measured, const PoseEstimate& e) const {
   const Stopwatch watch;
   PoseEstimate est;
-  est.matches.assign(P.cols(), -1);
-  if (!index_.has_twin() || static_cast<Eigen::Index>(e.matches.size()) != P.cols()) {
+  est.matches.assign(measured.cols(), -1);
+  if (!index_.has_twin() || static_cast<Eigen::Index>(e.matches.size()) != measured.cols()) {
     est.reason = "no roll twin";
   } else {
+    const Eigen::Matrix3Xd P = on_surface(measured);
     RefineResult src;
     src.T_projector_viewer = e.raw_T_viewer_projector.inverse();
     src.match = e.matches;

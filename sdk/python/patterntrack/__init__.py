@@ -50,9 +50,16 @@ def _builtin(name: str, phase: str = "") -> PatternModel:
 PatternModel.builtin = staticmethod(_builtin)
 PatternModel.builtin.__doc__ = "Load a pattern model shipped with the package, e.g. 'iphone-lidar'."
 
-from ._core import DeviceModel, PoseEstimate, Tracker, estimate_pose  # noqa: E402
+from ._core import DeviceModel, PoseEstimate, PoseOptions, Tracker, estimate_pose  # noqa: E402
 from .pose import builtin_devices  # noqa: E402
 
-__all__ += ["estimate_pose", "Tracker", "PoseEstimate", "DeviceModel", "builtin_devices"]
+__all__ += [
+    "estimate_pose",
+    "Tracker",
+    "PoseEstimate",
+    "PoseOptions",
+    "DeviceModel",
+    "builtin_devices",
+]
 
 del _core

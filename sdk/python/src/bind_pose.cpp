@@ -9,11 +9,13 @@
 #include <mutex>
 #include <sstream>
 #include <unordered_map>
+#include <variant>
 
 #include "bindings.h"
 #include "patterntrack/pattern_model.h"
 #include "patterntrack/pose/device_model.h"
 #include "patterntrack/pose/pose_estimator.h"
+#include "patterntrack/pose/pose_options.h"
 #include "patterntrack/pose/tracker.h"
 
 namespace py = pybind11;
@@ -55,96 +57,151 @@ Eigen::Matrix3Xd to_points(const py::handle& obj) {
   return P;
 }
 
-// Estimator options from a dict of overrides (None: defaults); ValueError on unknown keys.
-pose::EstimatorOptions estimator_options(const py::object& options, std::string& key) {
-  pose::EstimatorOptions o;
+// --- options (patterntrack.PoseOptions, from the table in pose_options.h) ---
+
+// Sets one field from a Python value; ValueError naming the field on a non-number or a
+// value outside its limits.
+void set_field(const pose::OptionField& f, pose::PoseOptions& o, const py::handle& v) {
+  double x = 0.0;
+  try {
+    x = py::float_(py::reinterpret_borrow<py::object>(v)).cast<double>();
+  } catch (const py::error_already_set&) {
+    throw py::value_error(std::string("option ") + f.name + ": expected a number, got " +
+                          std::string(py::str(py::type::of(v).attr("__name__"))));
+  }
+  try {
+    pose::set_option(f, o, x);
+  } catch (const std::invalid_argument& e) {
+    throw py::value_error(e.what());
+  }
+}
+
+const pose::OptionField& field_named(const std::string& name) {
+  const pose::OptionField* f = pose::find_option(name);
+  if (!f) throw py::value_error("unknown option '" + name + "' (PoseOptions.fields() lists them)");
+  return *f;
+}
+
+py::object field_value(const pose::OptionField& f, pose::PoseOptions& o) {
+  return std::visit([](auto* p) { return py::cast(*p); }, f.member(o));
+}
+
+// PoseOptions from None (defaults), a PoseOptions or a dict of overrides; checked whole.
+pose::PoseOptions options_from(const py::object& options) {
+  pose::PoseOptions o;
   if (options.is_none()) return o;
-  const py::dict d = options.cast<py::dict>();
-  for (const auto& [k, v] : d) {
-    const std::string name = py::str(k);
-    const double x = v.cast<double>();
-    key += name + "=" + std::to_string(x) + ";";
-    auto noise = [&](auto member) {
-      o.refine.*member = x;
-      o.quick.*member = x;
-    };
-    // "fast_min_squares", "thorough_quick_refine", ...: a field of one search pass.
-    auto effort = [&](const char* prefix, pose::SearchEffort& e) {
-      const std::string p(prefix);
-      if (name.compare(0, p.size(), p) != 0) return false;
-      const std::string f = name.substr(p.size());
-      int* field = f == "min_squares"        ? &e.min_squares
-                   : f == "max_squares"      ? &e.max_squares
-                   : f == "classes_expanded" ? &e.classes_expanded
-                   : f == "quick_refine"     ? &e.quick_refine
-                   : f == "full_refine"      ? &e.full_refine
-                                             : nullptr;
-      if (!field) return false;
-      *field = static_cast<int>(x);
-      return true;
-    };
-    if (name == "min_points")
-      o.min_points = static_cast<int>(x);
-    else if (name == "min_inliers")
-      o.min_inliers = static_cast<int>(x);
-    else if (name == "min_inlier_fraction")
-      o.min_inlier_fraction = x;
-    else if (name == "max_rms")
-      o.max_rms = x;
-    else if (name == "coarse_tolerance")
-      o.coarse_tolerance = x;
-    else if (name == "good_fraction")
-      o.good_fraction = x;
-    else if (name == "settled_cost")
-      o.settled_cost = x;
-    else if (name == "use_symmetry")
-      o.use_symmetry = x != 0.0;
-    else if (effort("fast_", o.fast) || effort("thorough_", o.thorough))
-      continue;
-    else if (name == "relabel_radius")
-      o.relabel_radius = static_cast<int>(x);
-    else if (name == "relabel_refine")
-      o.relabel_refine = static_cast<int>(x);
-    else if (name == "relabel_margin")
-      o.relabel_margin = x;
-    else if (name == "refine_rounds")
-      o.refine.rounds = static_cast<int>(x);
-    else if (name == "refine_iterations")
-      o.refine.iterations = static_cast<int>(x);
-    else if (name == "quick_rounds")
-      o.quick.rounds = static_cast<int>(x);
-    else if (name == "quick_iterations")
-      o.quick.iterations = static_cast<int>(x);
-    else if (name == "pixel_sigma_rad")
-      noise(&pose::RefineOptions::pixel_sigma_rad);
-    else if (name == "depth_sigma_const")
-      noise(&pose::RefineOptions::depth_sigma_const);
-    else if (name == "depth_sigma_rel")
-      noise(&pose::RefineOptions::depth_sigma_rel);
-    else
-      throw py::value_error("estimate_pose: unknown option '" + name + "'");
+  if (py::isinstance<pose::PoseOptions>(options)) {
+    o = options.cast<pose::PoseOptions>();
+  } else if (py::isinstance<py::dict>(options)) {
+    for (const auto& [k, v] : options.cast<py::dict>()) set_field(field_named(py::str(k)), o, v);
+  } else {
+    throw py::type_error("options: expected a PoseOptions, a dict or None");
+  }
+  try {
+    pose::validate(o);
+  } catch (const std::invalid_argument& e) {
+    throw py::value_error(e.what());
   }
   return o;
 }
 
+// Every estimator setting, as text: the estimator cache's key.
+std::string estimator_key(pose::PoseOptions o) {
+  std::ostringstream s;
+  s.precision(17);
+  for (const pose::OptionField& f : pose::option_fields()) s << pose::option_value(f, o) << ";";
+  return s.str();
+}
+
 // One estimator per (model object, options), rebuilt if the model's rays change.
 std::shared_ptr<const PoseEstimator> estimator_for(const PatternModel& m,
-                                                   const py::object& options = py::none()) {
+                                                   const pose::PoseOptions& opt = {}) {
   static std::mutex mu;
   static std::unordered_map<std::string, std::pair<double, std::shared_ptr<PoseEstimator>>> cache;
-  std::string key = std::to_string(reinterpret_cast<std::uintptr_t>(&m)) + ":";
-  const pose::EstimatorOptions opt = estimator_options(options, key);
+  const std::string key =
+      std::to_string(reinterpret_cast<std::uintptr_t>(&m)) + ":" + estimator_key(opt);
   const double fp = m.rays().sum() + 1e3 * static_cast<double>(m.size());
   std::lock_guard<std::mutex> lock(mu);
   auto it = cache.find(key);
   if (it != cache.end() && it->second.first == fp) return it->second.second;
   if (cache.size() > 32) cache.clear();
-  auto e = std::make_shared<PoseEstimator>(m, opt);
+  auto e = std::make_shared<PoseEstimator>(m, opt.estimator);
   cache[key] = {fp, e};
   return e;
 }
 
+// Stop request for a call running without the GIL: true once Python has a pending
+// signal whose handler raised (Ctrl-C: KeyboardInterrupt), the error left set.
+bool python_signal_pending() {
+  py::gil_scoped_acquire gil;
+  return PyErr_CheckSignals() != 0;
+}
+
 Eigen::Vector3d vec(const Eigen::Vector3d& v) { return v; }
+
+// patterntrack.PoseOptions: one attribute per field of the table, checked when set.
+void bind_pose_options(py::module_& m) {
+  py::class_<pose::PoseOptions> cls(
+      m, "PoseOptions",
+      "Every setting of the pose estimator and the tracker (pose_options.h). PoseOptions(**kw) "
+      "overrides defaults; every attribute is checked when set (ValueError naming the field, "
+      "its limits and unit). PoseOptions.fields() lists name, default, limits, unit and help.");
+  cls.def(py::init([](const py::kwargs& kw) {
+            pose::PoseOptions o;
+            for (const auto& [k, v] : kw) set_field(field_named(py::str(k)), o, v);
+            try {
+              pose::validate(o);
+            } catch (const std::invalid_argument& e) {
+              throw py::value_error(e.what());
+            }
+            return o;
+          }),
+          "PoseOptions(**fields): defaults with the given fields overridden.");
+  for (const pose::OptionField& f : pose::option_fields()) {
+    const std::string doc = std::string(f.help) + (*f.unit ? std::string(" (") + f.unit + ")" : "");
+    const pose::OptionField* fp = &f;
+    cls.def_property(
+        f.name, [fp](pose::PoseOptions& o) { return field_value(*fp, o); },
+        [fp](pose::PoseOptions& o, const py::object& v) { set_field(*fp, o, v); }, doc.c_str());
+  }
+  cls.def_static(
+      "fields",
+      []() {
+        py::list out;
+        pose::PoseOptions o;
+        for (const pose::OptionField& f : pose::option_fields()) {
+          py::dict d;
+          d["name"] = f.name;
+          d["default"] = field_value(f, o);
+          d["min"] = f.lo;
+          d["max"] = f.hi;
+          d["min_excluded"] = f.lo_open;
+          d["unit"] = f.unit;
+          d["help"] = f.help;
+          out.append(d);
+        }
+        return out;
+      },
+      "List of dicts: name, default, min, max, min_excluded, unit, help of every field.");
+  cls.def("to_dict", [](pose::PoseOptions& o) {
+    py::dict d;
+    for (const pose::OptionField& f : pose::option_fields()) d[f.name] = field_value(f, o);
+    return d;
+  });
+  cls.def("__repr__", [](pose::PoseOptions& o) {
+    pose::PoseOptions def;
+    std::ostringstream s;
+    s << "PoseOptions(";
+    bool first = true;
+    for (const pose::OptionField& f : pose::option_fields())
+      if (pose::option_value(f, o) != pose::option_value(f, def)) {
+        s << (first ? "" : ", ") << f.name << "=" << pose::option_value(f, o);
+        first = false;
+      }
+    s << ")";
+    return s.str();
+  });
+}
 
 }  // namespace
 
@@ -165,7 +222,10 @@ void bind_pose(py::module_& m) {
       .def_readonly("cost", &PoseEstimate::cost,
                     "refined cost over all dots, pitch^2 (lower is better)")
       .def_readonly("ambiguity", &PoseEstimate::ambiguity,
-                    "runner-up score / best score (score = 1 / cost), 0..1; near 1: ambiguous")
+                    "runner-up score / best score (score = 1 / cost), 0..1. Below 0.5 one frame's "
+                    "answer can be trusted (wrong on none of 360 such frames of the independent "
+                    "bench, docs/robustness.md; contract: at most 0.5 %); near 1 the roll twin or "
+                    "a lattice shift fits as well: let the Tracker decide.")
       .def_property_readonly(
           "matches",
           [](const PoseEstimate& e) {
@@ -211,15 +271,22 @@ void bind_pose(py::module_& m) {
         return s.str();
       });
 
+  bind_pose_options(m);
+
   m.def(
       "estimate_pose",
       [](const py::object& points, const PatternModel& model, const py::object& options,
          const py::object& prior) {
         const Eigen::Matrix3Xd P = to_points(points);
-        const auto est = estimator_for(model, options);
+        const auto est = estimator_for(model, options_from(options));
         if (prior.is_none()) {
-          py::gil_scoped_release release;
-          return est->estimate(P);
+          PoseEstimate e;
+          {
+            py::gil_scoped_release release;
+            e = est->estimate(P, true, python_signal_pending);
+          }
+          if (e.cancelled) throw py::error_already_set();
+          return e;
         }
         const auto Rt = prior.cast<std::pair<Eigen::Matrix3d, Eigen::Vector3d>>();
         const Rigid T{Rt.first, Rt.second};
@@ -234,11 +301,14 @@ void bind_pose(py::module_& m) {
       py::arg("prior") = py::none(),
       "Pose of the peer's projector from one frame of its dots.\n\n"
       "points: (N, 3) float64, metres, viewer IR camera frame. model: the peer's PatternModel.\n"
-      "options: optional dict of estimator settings (see pose_estimator.h), e.g.\n"
-      "{'depth_sigma_const': 0.003, 'depth_sigma_rel': 0.004, 'thorough_max_squares': 32}.\n"
+      "options: a PoseOptions, a dict of PoseOptions fields (e.g. {'depth_sigma_rel': 0.005}) or\n"
+      "None for the defaults.\n"
       "prior: optional (R, t) T_viewer_projector: no search, match and refine from it.\n"
-      "Returns a PoseEstimate (ok=False with a reason on a hard frame). Raises ValueError on\n"
-      "malformed input (wrong shape, empty, NaN or inf) or an unknown option.");
+      "Returns a PoseEstimate (ok=False with a reason on a hard frame, and on more than\n"
+      "options.max_points points, default 4096: 'too many points: ...'; decimate first).\n"
+      "Raises ValueError on malformed input (wrong shape, empty, NaN or inf) or an unknown or\n"
+      "out-of-range option. Interruptible: Ctrl-C during the search raises KeyboardInterrupt\n"
+      "(the search polls for signals every 10 ms; the GIL is released while it runs).");
 
   m.def(
       "refine_pose_with_matches",
@@ -268,25 +338,26 @@ void bind_pose(py::module_& m) {
   py::class_<Tracker>(m, "Tracker",
                       "Temporal filter over estimate_pose: prior from the last pose with "
                       "constant velocity, motion gate, re-acquisition, alpha-beta smoothing.")
-      .def(py::init([](const PatternModel& model, double max_speed, double lost_after, double alpha,
-                       double beta) {
-             if (!(max_speed > 0.0) || !(lost_after > 0.0) || !(alpha > 0.0 && alpha <= 1.0) ||
-                 !(beta >= 0.0 && beta <= 1.0))
-               throw py::value_error(
-                   "Tracker: need max_speed > 0, lost_after > 0, 0 < alpha <= 1, 0 <= beta <= 1");
-             pose::TrackerOptions o;
-             o.max_speed = max_speed;
-             o.lost_after = lost_after;
-             o.alpha = alpha;
-             o.beta = beta;
-             return std::make_unique<Tracker>(model, o);
+      .def(py::init([](const PatternModel& model, const py::object& options,
+                       const py::object& max_speed, const py::object& lost_after,
+                       const py::object& alpha, const py::object& beta) {
+             pose::PoseOptions o = options_from(options);
+             const std::pair<const char*, const py::object*> legacy[] = {
+                 {"max_speed", &max_speed},
+                 {"lost_after", &lost_after},
+                 {"alpha", &alpha},
+                 {"beta", &beta}};
+             for (const auto& [name, v] : legacy)
+               if (!v->is_none()) set_field(field_named(name), o, *v);
+             return std::make_unique<Tracker>(model, o.tracker, o.estimator);
            }),
-           py::arg("model"), py::arg("max_speed") = pose::TrackerOptions{}.max_speed,
-           py::arg("lost_after") = pose::TrackerOptions{}.lost_after,
-           py::arg("alpha") = pose::TrackerOptions{}.alpha,
-           py::arg("beta") = pose::TrackerOptions{}.beta,
-           "max_speed: m/s motion gate (default 20 cm per 33 ms); lost_after: seconds without a "
-           "pose before re-acquiring; alpha, beta: smoothing gains.")
+           py::arg("model"), py::arg("options") = py::none(), py::arg("max_speed") = py::none(),
+           py::arg("lost_after") = py::none(), py::arg("alpha") = py::none(),
+           py::arg("beta") = py::none(),
+           "options: a PoseOptions or a dict of its fields (estimator and tracker settings), or "
+           "None. max_speed (m/s motion gate), lost_after (s without a pose before "
+           "re-acquiring), alpha, beta (smoothing gains): shorthands for those fields. "
+           "ValueError names a field outside its limits.")
       .def(
           "update",
           [](Tracker& trk, const py::object& points, double timestamp) {

@@ -208,3 +208,54 @@ TEST(PoseEstimator, RelabellingsOfAShiftedPoseFindTheTruth) {
   EXPECT_GE(recovered, tried * 9 / 10) << recovered << " of " << tried;
   EXPECT_GE(kept, tried * 9 / 10) << kept << " of " << tried;
 }
+
+TEST(PoseEstimator, MorePointsThanMaxPointsIsNotOk) {
+  pt::pose::EstimatorOptions o;
+  o.max_points = 50;
+  const PoseEstimator est(model(), o);
+  std::mt19937 rng(7);
+  Scene s;
+  do s = make_scene(model(), rng);
+  while (s.points.cols() <= 50);
+  const auto e = est.estimate(s.points);
+  EXPECT_FALSE(e.ok);
+  EXPECT_NE(e.reason.find("too many points"), std::string::npos) << e.reason;
+  EXPECT_EQ(e.hypotheses, 0);
+  EXPECT_EQ(e.matches.size(), static_cast<std::size_t>(s.points.cols()));
+}
+
+TEST(PoseEstimator, StopRequestEndsTheSearchCancelled) {
+  const PoseEstimator est(model());
+  std::mt19937 rng(8);
+  Scene s;
+  do s = make_scene(model(), rng);
+  while (s.points.cols() < 40);
+  int asked = 0;
+  const auto e = est.estimate(s.points, true, [&asked] { return ++asked > 0; });
+  // The predicate is polled at most every 10 ms: a search shorter than that may finish.
+  if (asked > 0) {
+    EXPECT_TRUE(e.cancelled);
+    EXPECT_FALSE(e.ok);
+    EXPECT_EQ(e.reason, "cancelled");
+  }
+  const auto f = est.estimate(s.points, true, [] { return false; });
+  EXPECT_FALSE(f.cancelled);
+  EXPECT_TRUE(f.ok) << f.reason;
+}
+
+TEST(PoseEstimator, OptionsOutsideTheirLimitsAreRefused) {
+  pt::pose::EstimatorOptions o;
+  o.refine.depth_sigma_rel = std::nan("");
+  EXPECT_THROW(PoseEstimator(model(), o), std::invalid_argument);
+  o = {};
+  o.max_rms = -1.0;
+  try {
+    PoseEstimator bad(model(), o);
+    FAIL() << "accepted max_rms < 0";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("max_rms"), std::string::npos) << e.what();
+  }
+  o = {};
+  o.thorough.min_squares = 40;
+  EXPECT_THROW(PoseEstimator(model(), o), std::invalid_argument);
+}

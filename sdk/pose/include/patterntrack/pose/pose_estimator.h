@@ -21,6 +21,10 @@
 // Ambiguity is score(runner-up) / score(best) with score = 1 / refined cost,
 // in [0, 1]; near 1 means one frame cannot tell them apart (the near-180-degree
 // roll twin or a minigrid shift) and the runner-up is returned for a tracker.
+// What a caller can act on: an ok estimate with ambiguity < 0.5 was wrong (off
+// by more than 10 cm or 5 deg) on none of 360 such frames of the independent
+// robustness bench (docs/robustness.md; target: at most 0.5 %); above 0.5, a
+// single frame's answer may be the twin or a shift, so wait for the tracker.
 #pragma once
 
 #include <Eigen/Core>
@@ -29,9 +33,11 @@
 
 #include "patterntrack/pattern_model.h"
 #include "patterntrack/pose/candidate_squares.h"
+#include "patterntrack/pose/local_surface.h"
 #include "patterntrack/pose/pattern_index.h"
 #include "patterntrack/pose/pose_refiner.h"
 #include "patterntrack/pose/rigid.h"
+#include "patterntrack/pose/stop_poll.h"
 
 namespace pt::pose {
 
@@ -56,7 +62,11 @@ struct SearchEffort {
 };
 
 struct EstimatorOptions {
-  int min_points = 5;                // fewer dots: ok = false without searching
+  int min_points = 5;  // fewer dots: ok = false without searching
+  // More points: ok = false without searching ("too many points"). Bounds the work of
+  // one call: candidate squares cost O(N^2) on dots that form no square. A module
+  // frame holds at most 1024 dots (wire) from at most 2048 detected.
+  int max_points = 4096;
   int min_inliers = 5;               // a pose must explain at least this many dots
   double min_inlier_fraction = 0.5;  // ... and this share of all dots
   double max_rms = 0.22;             // pitch units: inlier RMS of an accepted pose
@@ -76,6 +86,9 @@ struct EstimatorOptions {
   double distinct_position = 0.02;  // metres: hypotheses closer than this and
   double distinct_angle = 0.035;    // radians: ... this are the same solution
   CandidateSquareOptions squares;
+  // Points moved onto their local surface before anything else (local_surface.h); its
+  // range noise model is refine's (depth_sigma_const, depth_sigma_rel).
+  LocalSurfaceOptions surface;
   RefineOptions refine;
   RefineOptions quick = quick_refine_options();  // per-square quick refinement
 };
@@ -87,7 +100,7 @@ struct PoseEstimate {
   int inliers = 0;
   double rms = 0.0;          // radians, inlier ray-angle RMS
   double cost = 0.0;         // refined cost, pitch^2 (see pose_refiner.h)
-  double ambiguity = 0.0;    // runner-up score / best score, 0..1
+  double ambiguity = 0.0;    // runner-up score / best score, 0..1 (< 0.5: trust one frame)
   std::vector<int> matches;  // per input point: model dot id or -1
   bool has_runner_up = false;
   Rigid runner_up_T_viewer_projector;
@@ -95,6 +108,7 @@ struct PoseEstimate {
   int runner_up_inliers = 0;
   std::vector<int> runner_up_matches;
   std::string source = "search";  // "search", "track" (from the prior) or "runner-up"
+  bool cancelled = false;         // the caller's stop request ended the call (ok = false)
   Rigid raw_T_viewer_projector;   // the tracker's unsmoothed measurement
   int squares_tried = 0;
   int hypotheses = 0;       // P4P hypotheses scored
@@ -104,13 +118,17 @@ struct PoseEstimate {
 
 class PoseEstimator {
  public:
+  // Throws std::invalid_argument naming the option when one breaks its limits
+  // (pose_options.h).
   explicit PoseEstimator(const PatternModel& model, EstimatorOptions options = {});
 
   // Single-frame search: the fast pass, then the thorough pass when the fast one
   // leaves the frame unsettled, unless thorough_if_unsettled is false (a tracker
   // that has a pose of its own to weigh the answer against). Throws
-  // std::invalid_argument on non-finite input.
-  PoseEstimate estimate(const Eigen::Matrix3Xd& points, bool thorough_if_unsettled = true) const;
+  // std::invalid_argument on non-finite input. `stop` (optional) is polled between
+  // candidate squares; when it returns true the call ends with ok = false, cancelled.
+  PoseEstimate estimate(const Eigen::Matrix3Xd& points, bool thorough_if_unsettled = true,
+                        const StopRequested& stop = {}) const;
 
   // Local solution from a prior pose (no search): match, refine, validate.
   PoseEstimate refine_from(const Eigen::Matrix3Xd& points, const Rigid& T_viewer_projector,
@@ -138,14 +156,17 @@ class PoseEstimator {
   // poses, sorted by cost (counts go to est.squares_tried and est.hypotheses).
   std::vector<RefineResult> search(const Eigen::Matrix3Xd& points,
                                    const std::vector<std::array<int, 4>>& quads,
-                                   const SearchEffort& effort, PoseEstimate& est) const;
+                                   const SearchEffort& effort, PoseEstimate& est,
+                                   StopPoll& poll) const;
   void add_distinct(std::vector<RefineResult>& full, RefineResult f) const;
   // take() of full[0] and the runner-up full[1] (full sorted by cost, not empty).
   void take_best(const std::vector<RefineResult>& full, const std::string& what,
                  PoseEstimate& est) const;
   // Validates the points (throws on NaN or inf) and sets est.matches; false, with the
-  // reason, when there are too few dots to search.
+  // reason, when there are too few or too many dots to search.
   bool admit(const Eigen::Matrix3Xd& points, PoseEstimate& est) const;
+  // The points every entry point works on: moved onto their local surface (opt_.surface).
+  Eigen::Matrix3Xd on_surface(const Eigen::Matrix3Xd& points) const;
   // Fills est from a refined result and accepts it (ok) or says why not; `what` names
   // the result in the reason ("best pose", "refined prior", "twin").
   void take(const RefineResult& r, const std::string& what, PoseEstimate& est) const;
