@@ -1,11 +1,11 @@
-"""Opening the links of paired modules for `track` and `record`."""
+"""Opening the links of paired modules for `track` and `record`: one
+`patterntrack.links.ModuleHost` per link, the host path the demo uses too."""
 
 from __future__ import annotations
 
 from . import pairing_store as store
 from .cli import CommandError
 from .module_link import LinkError, module_hex, open_link, parse_module_id
-from .session import LinkSource
 
 
 def paired_records(ids: list[str] | None) -> list[dict]:
@@ -23,8 +23,11 @@ def paired_records(ids: list[str] | None) -> list[dict]:
     return recs
 
 
-def open_sources(recs: list[dict], link_override: str | None = None) -> list[LinkSource]:
-    """One LinkSource per distinct link; every module's key and counter."""
+def open_sources(recs: list[dict], link_override: str | None = None) -> list:
+    """One ModuleHost per distinct link, with every module's key and counter file; read
+    its dot frames with session.live_dots."""
+    from patterntrack import links
+
     by_link: dict[str, list[dict]] = {}
     for r in recs:
         by_link.setdefault(link_override or r["link"], []).append(r)
@@ -34,7 +37,7 @@ def open_sources(recs: list[dict], link_override: str | None = None) -> list[Lin
             keys = {int(r["module_id"], 16): bytes.fromhex(r["key"]) for r in rs}
             link = open_link(spec, paired=set(keys))
             counters = {int(r["module_id"], 16): store.counter_path(r["module_id"]) for r in rs}
-            sources.append(LinkSource(link, keys, counters))
+            sources.append(links.ModuleHost(link.inner, keys, counters, modules=set(keys)))
     except LinkError as e:
         for s in sources:
             s.link.close()

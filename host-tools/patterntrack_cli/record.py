@@ -8,7 +8,7 @@ from pathlib import Path
 from .cli import CommandError
 from .live import open_sources, paired_records
 from .progress import Progress
-from .session import CaptureSource, SessionError
+from .session import CaptureSource, SessionError, live_dots
 
 
 def register(sub) -> None:
@@ -71,7 +71,7 @@ def run(args) -> int:
         with open(args.out, "wb") as f:
             while time.monotonic() < end and not (args.frames and n >= args.frames):
                 for s in sources:
-                    for dots in s.poll(0.05):
+                    for dots in live_dots(s, 0.05):
                         f.write(dots.raw)
                         n += 1
                         if args.frames and n >= args.frames:

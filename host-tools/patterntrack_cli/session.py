@@ -1,7 +1,8 @@
 """Dot-frame sources and the pose loop shared by `track`, `record` and `replay`.
 
 Sources yield `Dots`: one module frame's dots with a timestamp.
-  - `LinkSource`: live modules on a link (patterntrack.links), clock-synced to the host;
+  - `live_dots`: live modules on a link through the SDK's host path
+    (`patterntrack.links.ModuleHost`: time sync, signed messages), clock-synced;
   - `DotLogSource`: a dot log file (`.ptlog`): wire messages back to back, exactly the
     stream-link format (sdk/wire/PROTOCOL.md), so a serial capture is a dot log too;
   - `CaptureSource`: a capture folder run through the real `patterntrackd`
@@ -19,7 +20,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from patterntrack import wire
 
-from .module_link import LinkError, ModuleLink, module_hex
+from .module_link import module_hex
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -162,67 +162,13 @@ class CaptureSource:
                 raise SessionError(f"patterntrackd could not replay {self.folder}: {last}")
 
 
-class LinkSource:
-    """Live dot frames from the paired modules on one link (patterntrack.links): one
-    time-sync exchange per module and second, signed messages with the pairing keys."""
-
-    def __init__(self, link: ModuleLink, keys: dict[int, bytes], counter_files: dict):
-        from patterntrack import links
-
-        self.link = link
-        self.keys = keys
-        self.clients = {mid: links.TimeSyncClient(link.inner, mid) for mid in keys}
-        self.senders = {
-            mid: links.AuthenticatedSender(link.inner, mid, k, counter_files.get(mid))
-            for mid, k in keys.items()
-        }
-        self.heard: dict[int, float] = {}
-        self.acks: list = []
-        self.status: dict[int, object] = {}
-        self._next_sync: dict[int, float] = {}
-
-    def _time_sync(self) -> None:
-        now = time.monotonic()
-        for mid in self.heard:
-            if now >= self._next_sync.get(mid, 0.0):
-                self._next_sync[mid] = now + 1.0
-                try:
-                    self.clients[mid].exchange(timeout=0.2)  # other messages stay queued
-                except (ValueError, ConnectionError, OSError):
-                    continue  # not reachable right now; retried next second
-
-    def send_signed(self, mid: int, payload) -> None:
-        """Sign and send without waiting; the module's ack arrives through poll()."""
-        if mid in self.heard:
-            try:
-                self.senders[mid].send(payload, wait_ack=False)
-            except (ValueError, ConnectionError, OSError) as e:
-                raise LinkError(f"cannot send to module {module_hex(mid)}: {e}") from e
-
-    def poll(self, timeout: float) -> Iterator[Dots]:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            self._time_sync()
-            r = self.link.recv(min(0.1, max(0.0, end - time.monotonic())))
-            if r is None:
-                continue
-            mid = r.module_id
-            if mid not in self.keys:
-                continue  # dot frames of unpaired modules are already dropped by the link
-            self.heard[mid] = time.monotonic()
-            if r.type == wire.MsgType.ACK:
-                self.acks.append((mid, r.payload))
-            elif r.type == wire.MsgType.STATUS:
-                self.status[mid] = r.payload
-            elif r.type == wire.MsgType.DOT_FRAME:
-                f = r.payload
-                sync = self.clients[mid].sync
-                if sync.estimate.valid:
-                    host_ns, _ = wire.frame_host_time(f, sync)
-                    t = host_ns * 1e-9
-                else:
-                    t = r.host_rx_ns * 1e-9  # until the first exchange: arrival time
-                yield frame_dots(f, t, wire.encode(mid, f))
+def live_dots(host, timeout: float, sync_period_s: float = 1.0) -> Iterator[Dots]:
+    """Dots of the live modules on one link (a ``patterntrack.links.ModuleHost``) that
+    arrive within `timeout` s, timed on the host clock once a module is in sync (its
+    arrival time until then); one time sync request per module and `sync_period_s`."""
+    host.keep_in_sync(sync_period_s)
+    for r in host.poll(timeout):
+        yield frame_dots(r.payload, host.frame_time_s(r), wire.encode(r.module_id, r.payload))
 
 
 # ----------------------------------------------------------------------------- poses

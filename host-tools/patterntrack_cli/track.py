@@ -10,7 +10,7 @@ from .cli import CommandError
 from .live import open_sources, paired_records
 from .module_link import LinkError
 from .phone_stream import DEFAULT_PORT, PhoneStream, PhoneStreamError
-from .session import PoseLoop, SessionError, se3
+from .session import PoseLoop, SessionError, live_dots, se3
 from .track_common import Printer, add_output_options, peer_model, publish, start_server
 
 
@@ -100,10 +100,10 @@ def run(args) -> int:
                             surface_id += 1
                             try:
                                 s.send_signed(mid, _surface_message(n, d, surface_id))
-                            except LinkError as e:
+                            except (LinkError, OSError, ValueError) as e:
                                 print(f"warning: {e}")
                             last_surface[mid] = (n, d)
-                for dots in s.poll(0.05):
+                for dots in live_dots(s, 0.05):
                     pose = loop.update(dots, T_wp)
                     if pose is None:
                         continue

@@ -7,6 +7,9 @@
   Both build on ``DeviceLink`` (one device that comes and goes: reopen, sessions).
 - ``TimeSyncClient``: host side of the four-timestamp exchange, feeding ``wire.ClockSync``.
 - ``AuthenticatedSender``: signs config / surface / slot schedule and waits for the Ack.
+- ``ModuleHost``: the host's end of one link: per module a time sync client (without
+  waiting) and a signed sender, its acks and status; every host tool talks to modules
+  through it.
 
 Every link returns ``Received`` items (module id, decoded message, host receive time,
 session). Dot frames are accepted only from paired module ids unless the link was made
@@ -16,6 +19,7 @@ with ``accept_any=True``.
 from .base import Link, LinkClosed, ModuleFilter, Received
 from .device import DeviceLink
 from .hid import HidLink, NoDeviceError
+from .host import ModuleHost
 from .sender import AuthenticatedSender, ModuleRejected, next_counter
 from .serial_link import SerialLink
 from .timesync import TimeSyncClient
@@ -28,6 +32,7 @@ __all__ = [
     "Link",
     "LinkClosed",
     "ModuleFilter",
+    "ModuleHost",
     "ModuleRejected",
     "NoDeviceError",
     "Received",

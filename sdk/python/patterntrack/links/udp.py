@@ -93,6 +93,11 @@ class UdpLink(Link):
         """Tell the link where a module listens before it has sent anything."""
         self._peers[module_id] = (address, 0.0)
 
+    def forget_modules(self) -> None:
+        """Drop every module's address: a module process restarted on a new port is
+        taken at once, not after `stale_after` (for a host that restarts them)."""
+        self._peers.clear()
+
     def _read_units(self, timeout: float) -> list[tuple[bytes, Any, int]]:
         out = []
         ready, _, _ = select.select([self._sock], [], [], timeout)

@@ -1,0 +1,52 @@
+"""What each module's tracker made of each peer, frame by frame, and the dots of a frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class PairTrack:
+    """What module `viewer` knows about peer `peer`."""
+
+    viewer: int
+    peer: int
+    tracker: object
+    times: list = field(default_factory=list)  # scene time of each frame
+    est: list = field(default_factory=list)  # (3,) estimated projector position, nan if none
+    true: list = field(default_factory=list)  # (3,) true projector position, nan if none
+    est_R: list = field(default_factory=list)  # (3, 3) estimated projector rotation, nan if none
+    true_R: list = field(default_factory=list)  # (3, 3) true projector rotation, nan if none
+    # Per frame, like arrivals; latency_s and link_s are nan before the module's clock sync.
+    latency_s: list = field(default_factory=list)  # exposure timestamp to pose on the host
+    host_s: list = field(default_factory=list)  # decode-to-pose time on the host
+    link_s: list = field(default_factory=list)  # exposure timestamp to datagram received
+    arrivals: list = field(default_factory=list)  # host monotonic s of each frame
+    last: object = None
+    lap: int = 0  # --bench: the pass over the frames being tracked
+
+    def errors(self, last: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(position error m, angular error rad) of every frame, or of the `last` few;
+        nan where there was no estimate or no truth. Computed when asked, not per frame."""
+        k = -last if last else 0
+        if not self.est[k:]:
+            return np.zeros(0), np.zeros(0)
+        pos = np.linalg.norm(np.array(self.est[k:]) - np.array(self.true[k:]), axis=1)
+        # angle of R_est^T R_true: trace = sum of the elementwise product
+        c = (np.einsum("kij,kij->k", np.array(self.est_R[k:]), np.array(self.true_R[k:])) - 1) / 2
+        return pos, np.arccos(np.clip(c, -1.0, 1.0))
+
+
+def lifted_points(frame) -> np.ndarray:
+    """The lifted 3D points (M, 3) of a decoded dot frame, metres, module camera frame."""
+    pts = np.asarray(frame.points, dtype=np.float64).reshape(-1, 3)
+    return pts[(np.asarray(frame.quality).reshape(-1) & 1).astype(bool)]
+
+
+def dots_of(frame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(pixels (N, 2), intensity (N,), lifted points (M, 3)) of a decoded dot frame."""
+    uv = np.asarray(frame.pixels, dtype=np.float64).reshape(-1, 2)
+    inten = np.asarray(frame.intensity, dtype=np.float64).reshape(-1)
+    return uv, inten, lifted_points(frame)

@@ -1,0 +1,80 @@
+"""The module processes: the real patterntrackd, one per phone, reading its capture
+stream and sending dot frames to the host's UDP port."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from .. import modules
+from ..cli import CommandError
+from .scene import device_name, module_id
+from .settings import CAMERA_QUEUE_S
+
+
+class ModuleProcesses:
+    """Starts and checks the demo's patterntrackd processes; each gets a config file
+    with its module id, pairing key and camera stream, and a log in `work`."""
+
+    def __init__(self, firmware: Path, work: Path, keys: dict[int, bytes], host_port: int):
+        self.firmware, self.work, self.keys, self.host_port = firmware, work, keys, host_port
+        self.logs: dict[int, Path] = {}
+
+    def config(self, i: int, folder: Path, fps: float, start_with_schedule: bool = False) -> Path:
+        key_file = self.work / f"{device_name(i)}.key"
+        key_file.write_text(self.keys[module_id(i)].hex())
+        return modules.write_config(
+            self.work / f"{device_name(i)}-{folder.name}.json",
+            module_id=module_id(i),
+            key_file=str(key_file),
+            counter_file=str(self.work / f"{device_name(i)}.counter"),
+            # sim: a camera stream at fps (0: as fast as the module takes frames)
+            sim={"dir": str(folder), "fps": fps, "start_with_schedule": start_with_schedule},
+            # The camera's frame queue: CAMERA_QUEUE_S of frames at this rate (a module
+            # further behind loses frames), within what the firmware allows.
+            camera={"buffers": min(32, max(4, math.ceil(fps * CAMERA_QUEUE_S)))},
+            file={"fps": fps, "loop": False},
+            status_period_ms=1000,
+        )
+
+    def check(self, procs: dict) -> None:
+        """A module that exited with an error stops the demo with its log's last line."""
+        for i, p in procs.items():
+            if p.poll() not in (None, 0):
+                log = self.logs.get(i)
+                tail = log.read_text(errors="replace").strip().splitlines()[-1:] if log else []
+                raise CommandError(
+                    f"{device_name(i)}'s module (patterntrackd) exited with status "
+                    f"{p.returncode}: {' '.join(tail) or 'no log'}"
+                )
+
+    def start(
+        self,
+        streams: dict[int, Path],
+        fps: dict[int, float],
+        live: bool,
+        niceness: int = 0,
+        once: bool = True,
+        start_together: bool = False,
+    ) -> dict:
+        """One process per device index in `streams` (its capture folder): {index: Popen}.
+        niceness > 0 runs the modules at that lower priority (`nice`); once=False
+        loops a sim source over its frames until the module is stopped;
+        start_together: paced sim sources wait for the slot schedule."""
+        procs = {}
+        for i, folder in streams.items():
+            cfg = self.config(i, folder, fps[i], start_with_schedule=start_together)
+            source = f"sim:{folder}" if live else f"file:{folder}"
+            argv = ["nice", "-n", str(niceness)] if niceness > 0 else []
+            argv += [
+                str(self.firmware),
+                "--source",
+                source,
+                "--link",
+                f"udp://127.0.0.1:{self.host_port}",
+                "--config",
+                str(cfg),
+            ] + (["--once"] if once else [])
+            self.logs[i] = self.work / f"{device_name(i)}-{folder.name}.log"
+            procs[i] = modules.spawn(argv, self.logs[i])
+        return procs
