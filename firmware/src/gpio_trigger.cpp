@@ -3,6 +3,7 @@
 #include <gpiod.h>
 #include <time.h>
 
+#include <algorithm>
 #include <cerrno>
 #include <cstring>
 #include <stdexcept>
@@ -22,25 +23,38 @@ GpioTrigger::GpioTrigger(const std::string& chip, int line, int64_t exposure_ns)
     throw std::runtime_error("cannot open GPIO chip '" + chip + "': " + std::strerror(errno));
   }
   line_ = ::gpiod_chip_get_line(chip_, static_cast<unsigned>(line));
-  if (!line_ || ::gpiod_line_request_output(line_, "patterntrackd", 0) != 0) {
+  // Claimed at the idle level, so the sensor sees no edge at start.
+  if (!line_ || ::gpiod_line_request_output(line_, "patterntrackd", kTriggerIdleLevel) != 0) {
     const std::string why = std::strerror(errno);
     ::gpiod_chip_close(chip_);
     throw std::runtime_error("cannot claim GPIO line " + std::to_string(line) + " on '" + chip +
                              "' as output: " + why);
   }
+  gpiod_line* claimed = line_;
+  write_level_ = [claimed](int level) { return ::gpiod_line_set_value(claimed, level); };
+  thread_ = std::thread(&GpioTrigger::run, this);
+}
+
+GpioTrigger::GpioTrigger(LevelWriter writer, int64_t exposure_ns)
+    : write_level_(std::move(writer)), exposure_ns_(exposure_ns) {
+  write_level_(kTriggerIdleLevel);
   thread_ = std::thread(&GpioTrigger::run, this);
 }
 
 GpioTrigger::~GpioTrigger() {
+  stop_thread();
+  write_level_(kTriggerIdleLevel);  // a pulse cut short ends high
+  if (line_) ::gpiod_line_release(line_);
+  if (chip_) ::gpiod_chip_close(chip_);
+}
+
+void GpioTrigger::stop_thread() {
   {
     std::lock_guard<std::mutex> lock(mutex_);
     stop_ = true;
   }
   cv_.notify_all();
   if (thread_.joinable()) thread_.join();
-  ::gpiod_line_set_value(line_, 0);
-  ::gpiod_line_release(line_);
-  ::gpiod_chip_close(chip_);
 }
 
 void GpioTrigger::set_schedule(const SlotSchedule& schedule) {
@@ -71,12 +85,12 @@ void GpioTrigger::run() {
     }
     const int64_t t = next_trigger_ns(s, monotonic_now_ns() + kWakeEarlyNs, exposure);
     sleep_until_ns(t);
-    if (::gpiod_line_set_value(line_, 1) != 0) {
+    if (write_level_(kTriggerExposeLevel) != 0) {
       PT_WARN("GPIO trigger: cannot set the line: " << std::strerror(errno));
       continue;
     }
-    sleep_until_ns(t + exposure);
-    ::gpiod_line_set_value(line_, 0);
+    sleep_until_ns(t + std::max<int64_t>(exposure - kTriggerExtraExposureNs, 1000));
+    write_level_(kTriggerIdleLevel);
     ++pulses_;
   }
 }

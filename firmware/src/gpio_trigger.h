@@ -1,16 +1,20 @@
 // GpioTrigger: drives the IMX296's external trigger from a GPIO (libgpiod 1.x).
 //
-// With the sensor in external-trigger mode the exposure starts on the rising
-// edge and lasts as long as the pulse. A thread sleeps (CLOCK_MONOTONIC,
-// absolute) until each capture-slot exposure start from next_trigger_ns()
-// and holds the line high for exposure_ns, so a global-shutter exposure is
-// centred in the peer's emitter slot every superframe. No schedule: no pulses.
-// Opening a missing chip or a busy line throws std::runtime_error.
+// The IMX296's XTR input idles high; in external-trigger mode the exposure
+// starts on the falling edge and lasts as long as the line is held low. A
+// thread sleeps (CLOCK_MONOTONIC, absolute) until each capture-slot exposure
+// start from next_trigger_ns() and pulls the line low for exposure_ns less the
+// 14.26 us the sensor adds to the pulse width (hardware/wiring.md), so a
+// global-shutter exposure is centred in the peer's emitter slot every
+// superframe. The line is high from the moment it is claimed until it is
+// released. No schedule: no pulses. Opening a missing chip or a busy line
+// throws std::runtime_error.
 #pragma once
 
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
+#include <functional>
 #include <mutex>
 #include <string>
 #include <thread>
@@ -22,9 +26,21 @@ struct gpiod_line;
 
 namespace pt::fw {
 
+// XTR levels (IMX296 data sheet: low-active trigger input).
+constexpr int kTriggerIdleLevel = 1;
+constexpr int kTriggerExposeLevel = 0;
+// The IMX296 exposes for the low pulse's width plus this (Raspberry Pi's GS camera notes).
+constexpr int64_t kTriggerExtraExposureNs = 14'260;
+
 class GpioTrigger {
  public:
+  // Sets the line to a level, 0 on success (errno set on failure).
+  using LevelWriter = std::function<int(int level)>;
+
   GpioTrigger(const std::string& chip, int line, int64_t exposure_ns);
+  // The same pulses through any level writer (a test's recorder); the
+  // writer is set to the idle level at once.
+  GpioTrigger(LevelWriter writer, int64_t exposure_ns);
   ~GpioTrigger();
   GpioTrigger(const GpioTrigger&) = delete;
   GpioTrigger& operator=(const GpioTrigger&) = delete;
@@ -35,9 +51,11 @@ class GpioTrigger {
 
  private:
   void run();
+  void stop_thread();
 
   gpiod_chip* chip_ = nullptr;
   gpiod_line* line_ = nullptr;
+  LevelWriter write_level_;
   std::mutex mutex_;
   std::condition_variable cv_;
   SlotSchedule schedule_;
