@@ -83,7 +83,8 @@ def test_reports_from_the_cpp_fragmenter_reassemble(report_size):
 def test_unpaired_module_frames_are_dropped_after_reassembly():
     f = wire.make_dot_frame(0x99, 1, pixels=np.ones((10, 2)))
     link = HidLink(NO_SUCH_VID, NO_SUCH_PID, paired={0x71}, wait=True)
+    assert link.report_size == 1024  # the module's gadget default (high speed)
     out = []
-    for rep in wire.fragment_hid(wire.encode(0x99, f), 64):
+    for rep in wire.fragment_hid(wire.encode(0x99, f), link.report_size):
         out += link.receive_report(rep)
     assert out == [] and link.stats["unpaired_dropped"] == 1

@@ -33,7 +33,8 @@ struct LinkParams {
   int queue_messages = 8;      // bounded queue, messages
   int reconnect_ms = 500;      // retry period while the transport is down
   int write_timeout_ms = 100;  // a write that cannot proceed this long fails
-  std::size_t hid_report_bytes = 64;
+  // HID gadget report size: 1024 (high speed, the Pi Zero 2 W) or 64 (full speed).
+  std::size_t hid_report_bytes = 1024;
 };
 
 struct LinkStats {

@@ -178,9 +178,17 @@ TEST(Link, SerialStreamOverAPtyWithHostMessages) {
   EXPECT_GT(link.stats().dropped, 0u);
 }
 
-TEST(Link, HidReportsThroughAPty) {
+TEST(Link, HidDefaultsToHighSpeedReports) {
+  // 64-byte reports carry ~9 frames/s of 576 dots; the gadget's default is 1024.
+  EXPECT_EQ(LinkParams{}.hid_report_bytes, 1024u);
+}
+
+class HidReportSize : public ::testing::TestWithParam<std::size_t> {};
+
+TEST_P(HidReportSize, ReportsThroughAPty) {
   // A pty in raw mode stands in for /dev/hidg0 (no gadget here): the link
-  // writes whole 64-byte reports, the host side reads and reassembles them.
+  // writes whole reports of R bytes, the host side reads and reassembles them.
+  const std::size_t R = GetParam();
   int master = -1, slave = -1;
   char name[256];
   ASSERT_EQ(::openpty(&master, &slave, name, nullptr, nullptr), 0);
@@ -189,47 +197,56 @@ TEST(Link, HidReportsThroughAPty) {
   ::cfmakeraw(&t);
   ::tcsetattr(slave, TCSANOW, &t);
   LinkParams params;
-  params.hid_report_bytes = 64;
+  params.hid_report_bytes = R;
   LinkSpec spec;
   std::string err;
   ASSERT_TRUE(parse_link_spec(std::string("hid:") + name, &spec, &err));
-  Link link(spec, params, make_wire_encoder(WireFraming::kHid, 64));
+  Link link(spec, params, make_wire_encoder(WireFraming::kHid, R));
   std::atomic<int> host_msgs{0};
   link.start([&](const uint8_t* m, std::size_t n, int64_t) {
     if (wire::decode(m, n).ok()) ++host_msgs;
   });
-  ASSERT_TRUE(link.send_frame(make_frame(42, 40), &err));
-  wire::HidReassembler re(64);
+  ASSERT_TRUE(link.send_frame(make_frame(42, 576), &err));
+  wire::HidReassembler re(R);
+  std::size_t reports_read = 0;
   std::vector<uint8_t> msg, pending;
   bool complete = false;
   const auto end = std::chrono::steady_clock::now() + 3s;
   while (!complete && std::chrono::steady_clock::now() < end) {
-    uint8_t buf[256];
+    uint8_t buf[4096];
     pollfd p{master, POLLIN, 0};
     if (::poll(&p, 1, 100) != 1) continue;
     const ssize_t n = ::read(master, buf, sizeof(buf));
     if (n <= 0) continue;
     pending.insert(pending.end(), buf, buf + n);
-    while (pending.size() >= 64 && !complete) {
-      ASSERT_EQ(re.feed(pending.data(), 64, complete, msg), wire::Error::kOk);
-      pending.erase(pending.begin(), pending.begin() + 64);
+    while (pending.size() >= R && !complete) {
+      ASSERT_EQ(re.feed(pending.data(), R, complete, msg), wire::Error::kOk);
+      pending.erase(pending.begin(), pending.begin() + static_cast<std::ptrdiff_t>(R));
+      ++reports_read;
     }
   }
   ASSERT_TRUE(complete);
   const auto r = wire::decode(msg);
   ASSERT_TRUE(r.ok());
-  EXPECT_EQ(std::get<DotFrame>(r.message.payload).dots.size(), 40u);
+  EXPECT_EQ(std::get<DotFrame>(r.message.payload).dots.size(), 576u);
+  // Each report carries R - 4 message bytes.
+  EXPECT_EQ(reports_read, (msg.size() + R - 5) / (R - 4));
   // Host -> module: output reports carrying a time sync request.
   std::vector<uint8_t> req;
   ASSERT_EQ(wire::encode(0x1234, wire::TimeSyncRequest{1, 2}, req), wire::Error::kOk);
   std::vector<std::vector<uint8_t>> reports;
-  ASSERT_EQ(wire::fragment_hid(req.data(), req.size(), 64, reports), wire::Error::kOk);
-  for (const auto& rep : reports) ASSERT_EQ(::write(master, rep.data(), 64), 64);
+  ASSERT_EQ(wire::fragment_hid(req.data(), req.size(), R, reports), wire::Error::kOk);
+  for (const auto& rep : reports) {
+    ASSERT_EQ(::write(master, rep.data(), R), static_cast<ssize_t>(R));
+  }
   EXPECT_TRUE(wait_for([&] { return host_msgs.load() == 1; }));
   link.stop();
   ::close(master);
   ::close(slave);
 }
+
+INSTANTIATE_TEST_SUITE_P(Link, HidReportSize,
+                         ::testing::Values(std::size_t{1024}, std::size_t{64}));
 
 // A transport that blocks writes until released: the queue must drop the oldest.
 class StuckTransport : public Transport {

@@ -46,7 +46,7 @@ class HidLink(DeviceLink):
         vid: int = DEFAULT_VID,
         pid: int = DEFAULT_PID,
         path: bytes | None = None,
-        report_size: int = wire.HID_REPORT_SMALL,
+        report_size: int = wire.HID_REPORT_LARGE,
         paired: Iterable[int] | None = None,
         accept_any: bool = False,
         retry_interval: float = 0.5,
