@@ -1,9 +1,15 @@
 # Module firmware: the pt_firmware library (stages) and the thin patterntrackd main.
 #   PT_WITH_LIBCAMERA  camera source (auto: on when libcamera is found)
 #   PT_WITH_GPIOD      GPIO trigger for the IMX296 (auto: on when libgpiod 1.x is found)
-#   PT_FIRMWARE_STATIC link patterntrackd statically (the aarch64 cross build)
+#   PT_FIRMWARE_STATIC link patterntrackd statically (the aarch64 file/sim build)
+#   PT_LIBCAMERA_PREFIX a libcamera installed there (scripts/libcamera.sh) is used
+#                      instead of the system's: dynamic, like the Pi's own
 option(PT_FIRMWARE_STATIC "Link patterntrackd statically" OFF)
 set(PT_WITH_LIBCAMERA AUTO CACHE STRING "Build the libcamera source (ON, OFF, AUTO)")
+set(PT_LIBCAMERA_PREFIX "" CACHE PATH "libcamera prefix (scripts/libcamera.sh), searched first")
+if(PT_LIBCAMERA_PREFIX)
+  set(ENV{PKG_CONFIG_PATH} "${PT_LIBCAMERA_PREFIX}/lib/pkgconfig")
+endif()
 set(PT_WITH_GPIOD AUTO CACHE STRING "Build the GPIO trigger (ON, OFF, AUTO)")
 
 if(PT_FIRMWARE_STATIC)
@@ -28,6 +34,8 @@ add_library(pt_firmware STATIC
   src/links/link.cpp
   src/sources/capture_folder.cpp
   src/sources/file_source.cpp
+  src/sources/camera_timing.cpp
+  src/sources/control_delay.cpp
 )
 # The detector's pixel loops are written to auto-vectorise; -O2's cost model does not.
 set_source_files_properties(src/detector.cpp PROPERTIES COMPILE_OPTIONS "-O3")
@@ -44,7 +52,7 @@ if(LIBCAMERA_FOUND)
   target_sources(pt_firmware PRIVATE src/sources/libcamera_source.cpp)
   target_link_libraries(pt_firmware PUBLIC PkgConfig::LIBCAMERA)
   target_compile_definitions(pt_firmware PUBLIC PT_HAVE_LIBCAMERA)
-  message(STATUS "patterntrackd: libcamera ${LIBCAMERA_VERSION} source enabled")
+  message(STATUS "patterntrackd: libcamera ${LIBCAMERA_VERSION} source enabled (${LIBCAMERA_LINK_LIBRARIES})")
 elseif(PT_WITH_LIBCAMERA STREQUAL "ON")
   message(FATAL_ERROR "PT_WITH_LIBCAMERA=ON but libcamera was not found")
 else()
@@ -56,7 +64,15 @@ if(NOT PT_WITH_GPIOD STREQUAL "OFF" AND PkgConfig_FOUND)
 endif()
 if(GPIOD_FOUND)
   target_sources(pt_firmware PRIVATE src/gpio_trigger.cpp)
-  target_link_libraries(pt_firmware PUBLIC PkgConfig::GPIOD)
+  # Cross builds for the Pi take libgpiod 1.x's archive: the Pi's release may
+  # ship libgpiod 2 (another soname and API) while bringing the same libcamera.
+  find_library(PT_GPIOD_ARCHIVE NAMES libgpiod.a HINTS ${GPIOD_LIBRARY_DIRS})
+  if(CMAKE_CROSSCOMPILING AND PT_GPIOD_ARCHIVE)
+    target_include_directories(pt_firmware PUBLIC ${GPIOD_INCLUDE_DIRS})
+    target_link_libraries(pt_firmware PUBLIC ${PT_GPIOD_ARCHIVE})
+  else()
+    target_link_libraries(pt_firmware PUBLIC PkgConfig::GPIOD)
+  endif()
   target_compile_definitions(pt_firmware PUBLIC PT_HAVE_GPIOD)
   message(STATUS "patterntrackd: libgpiod ${GPIOD_VERSION} trigger enabled")
 elseif(PT_WITH_GPIOD STREQUAL "ON")
@@ -66,6 +82,7 @@ pt_target_defaults(pt_firmware)
 
 add_executable(patterntrackd src/main.cpp)
 target_link_libraries(patterntrackd PRIVATE pt_firmware)
+target_compile_definitions(patterntrackd PRIVATE PT_FIRMWARE_VERSION="${PROJECT_VERSION}")
 if(PT_FIRMWARE_STATIC)
   target_link_options(patterntrackd PRIVATE -static)
 endif()

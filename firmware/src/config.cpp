@@ -115,6 +115,8 @@ DaemonConfig parse_config_text(const std::string& text, const std::string& origi
     s->number("frame_duration_us", &c.camera.frame_duration_us, 1000, 1e7);
     s->number("timeout_ms", &c.camera.timeout_ms, 50, 60000);
     s->number("buffers", &c.camera.buffers, 2, 64);
+    s->string("sensor_mode", &c.camera.sensor_mode);
+    s->string("tuning_file", &c.camera.tuning_file);
     s->done();
   }
   if (auto s = top.sub("file")) {

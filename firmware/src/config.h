@@ -34,6 +34,8 @@ struct CameraSourceConfig {
   uint32_t frame_duration_us = 33333;  // fixed frame duration (FrameDurationLimits)
   int timeout_ms = 1000;               // no frame for this long: restart the camera
   int buffers = 4;
+  std::string sensor_mode;  // "WxH:BITS" pinned mode, "auto", "" = the sensor's default
+  std::string tuning_file;  // ISP tuning: path, "default", "" = the sensor's NoIR tuning
 };
 
 struct FileSourceConfig {

@@ -48,7 +48,7 @@ std::unique_ptr<FrameSource> make_source(const SourceSpec& spec, const DaemonCon
     }
     case SourceSpec::Kind::kLibcamera:
 #ifdef PT_HAVE_LIBCAMERA
-      return make_libcamera_source(spec.arg, cfg.camera);
+      return make_libcamera_source(spec.arg, cfg.camera, cfg.slot);
 #else
       throw SourceError("this patterntrackd was built without libcamera; use file: or sim");
 #endif
@@ -385,6 +385,7 @@ int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
     }
     int64_t duration = 0;
     if (cfg.slot.mode == SlotMode::kPhaseLock && source->is_camera()) {
+      if (f.control_delay_frames >= 0) phase_lock.set_control_delay_frames(f.control_delay_frames);
       duration = phase_lock.on_frame(f.timestamp_ns);
     }
     source->release(duration);

@@ -63,6 +63,8 @@ class FramePhaseLock {
 
   void set_schedule(const SlotSchedule& schedule);
   void set_exposure_ns(int64_t exposure_ns) { exposure_ns_ = exposure_ns; }
+  // The camera's measured control delay replaces the configured one.
+  void set_control_delay_frames(int frames) { config_.control_delay_frames = frames; }
   const SlotSchedule& schedule() const { return schedule_; }
 
   // Frame duration to request next (ns) after a frame whose first row started

@@ -3,11 +3,14 @@
 //
 //  - Manual exposure/gain: before 0.5 "AeEnable = false"; from 0.5 AeEnable
 //    is gone and ExposureTimeMode / AnalogueGainMode = Manual select it.
+//  - Pinning the sensor mode: CameraConfiguration::sensorConfig from 0.2;
+//    older releases cannot (the pipeline picks the mode).
 //  - Everything else the firmware uses (FrameDurationLimits as a two-element
 //    span, SensorTimestamp, Request::reuse, FrameBuffer planes with SharedFD,
 //    generateConfiguration with a std::vector of roles) is common to both.
 #pragma once
 
+#include <libcamera/camera.h>
 #include <libcamera/control_ids.h>
 #include <libcamera/controls.h>
 #include <libcamera/version.h>
@@ -35,6 +38,22 @@ inline void set_manual_exposure(libcamera::ControlList& c, int32_t exposure_us, 
 inline void set_frame_duration(libcamera::ControlList& c, int64_t duration_ns) {
   const int64_t us = duration_ns / 1000;  // the control is in microseconds
   c.set(libcamera::controls::FrameDurationLimits, {us, us});
+}
+
+// Asks for the sensor mode with this output size and bit depth; false when
+// this libcamera cannot pin a mode.
+inline bool set_sensor_mode(libcamera::CameraConfiguration& c, unsigned width, unsigned height,
+                            unsigned bit_depth) {
+#if PT_LIBCAMERA_VERSION >= 200
+  libcamera::SensorConfiguration sensor;
+  sensor.bitDepth = bit_depth;
+  sensor.outputSize = libcamera::Size(width, height);
+  c.sensorConfig = sensor;
+  return true;
+#else
+  (void)c, (void)width, (void)height, (void)bit_depth;
+  return false;
+#endif
 }
 
 }  // namespace pt::fw::lc

@@ -9,14 +9,15 @@ namespace {
 TEST(Config, ExampleParses) {
   const DaemonConfig c = load_config(PT_FIRMWARE_EXAMPLE_CONFIG);
   EXPECT_EQ(c.camera.sensor, "ov5647");
-  EXPECT_EQ(c.camera.exposure_us, 9000u);
+  EXPECT_EQ(c.camera.exposure_us, 1000u);
+  EXPECT_EQ(c.camera.sensor_mode, "640x480:10");
   EXPECT_EQ(c.detector.tile_px, 32);
   EXPECT_EQ(c.slot.mode, SlotMode::kPhaseLock);
   EXPECT_TRUE(c.slot.schedule.valid());
-  EXPECT_EQ(c.slot.schedule.slot_duration_ns, 8333333);
+  EXPECT_EQ(c.slot.schedule.slot_duration_ns, 16666667);
   ASSERT_TRUE(c.plane);
   EXPECT_NEAR(c.plane->n.norm(), 1.0, 1e-12);
-  EXPECT_EQ(c.link.hid_report_bytes, 64u);
+  EXPECT_EQ(c.link.hid_report_bytes, 1024u);
 }
 
 TEST(Config, EmptyObjectGivesDefaults) {

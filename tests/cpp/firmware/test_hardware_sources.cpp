@@ -8,7 +8,13 @@
 #include "sources/libcamera_source.h"
 #endif
 #ifdef PT_HAVE_GPIOD
+#include <mutex>
+#include <thread>
+#include <utility>
+#include <vector>
+
 #include "gpio_trigger.h"
+#include "monotonic_clock.h"
 #endif
 
 namespace pt::fw {
@@ -18,7 +24,7 @@ namespace {
 TEST(LibcameraSource, MissingIntrinsicsOrCameraIsAClearError) {
   CameraSourceConfig cfg;
   cfg.camera_file = "/nonexistent/camera.json";
-  auto src = make_libcamera_source("", cfg);
+  auto src = make_libcamera_source("", cfg, SlotClockConfig{});
   try {
     src->start();
     FAIL();
@@ -28,7 +34,7 @@ TEST(LibcameraSource, MissingIntrinsicsOrCameraIsAClearError) {
   test::TempDir d;
   test::write_text(d.file("camera.json"), test::camera_json(640, 360));
   cfg.camera_file = d.file("camera.json");
-  src = make_libcamera_source("", cfg);
+  src = make_libcamera_source("", cfg, SlotClockConfig{});
   try {
     src->start();
     // A camera is attached (a Pi): stream one frame instead.
@@ -50,6 +56,43 @@ TEST(GpioTrigger, MissingChipIsAClearError) {
     FAIL();
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("nonexistent-gpiochip"), std::string::npos);
+  }
+}
+
+TEST(GpioTrigger, XtrIdlesHighAndPulsesLowForTheExposure) {
+  // The IMX296 exposes while XTR is low: the line must be high from the
+  // start, fall at the slot's exposure start, rise exposure_ns later and be
+  // left high when the trigger stops.
+  std::mutex m;
+  std::vector<std::pair<int64_t, int>> edges;  // (module clock ns, level)
+  const int64_t exposure_ns = 2'000'000;
+  {
+    GpioTrigger trigger(
+        [&](int level) {
+          std::lock_guard<std::mutex> lock(m);
+          edges.emplace_back(monotonic_now_ns(), level);
+          return 0;
+        },
+        exposure_ns);
+    SlotSchedule s;
+    s.superframe_start_ns = monotonic_now_ns();
+    s.slot_duration_ns = 10'000'000;
+    s.slot_count = 2;
+    s.capture_slot = 1;
+    trigger.set_schedule(s);
+    while (trigger.pulses() < 3) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  std::lock_guard<std::mutex> lock(m);
+  ASSERT_GE(edges.size(), 7u);
+  EXPECT_EQ(edges.front().second, kTriggerIdleLevel);
+  EXPECT_EQ(kTriggerIdleLevel, 1);
+  EXPECT_EQ(edges.back().second, 1);
+  for (std::size_t i = 1; i + 1 < edges.size(); i += 2) {
+    EXPECT_EQ(edges[i].second, 0) << "edge " << i;
+    EXPECT_EQ(edges[i + 1].second, 1) << "edge " << i + 1;
+    const int64_t low_ns = edges[i + 1].first - edges[i].first;
+    EXPECT_GE(low_ns, exposure_ns - kTriggerExtraExposureNs);  // sleeps never wake early
+    EXPECT_LT(low_ns, exposure_ns + 50'000'000);
   }
 }
 #endif
