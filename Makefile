@@ -9,5 +9,5 @@ demo:
 
 test:
 	@scripts/setup.sh
-	@scripts/build.sh release check fuzz aarch64
+	@scripts/build.sh release check fuzz aarch64 aarch64-sim camera
 	@scripts/test.sh

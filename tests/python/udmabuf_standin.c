@@ -1,0 +1,71 @@
+/* Stand-in for the kernel's udmabuf driver where this machine has neither it
+ * nor a dma-heap (libcamera's virtual pipeline allocates its frame buffers
+ * from one of them). LD_PRELOADed into patterntrackd by the virtual-camera
+ * tests; it replaces exactly two kernel services:
+ *  - open("/dev/udmabuf") + UDMABUF_CREATE, which turn a sealed memfd into a
+ *    dma-buf: here the memfd itself is returned (dup), which maps the same
+ *    pages, as the dma-buf would, for every user in this one process;
+ *  - DMA_BUF_IOCTL_SYNC on such a buffer: CPU cache maintenance around CPU
+ *    access, a no-op for memory that no device touches.
+ * Everything else goes to the C library unchanged. */
+#define _GNU_SOURCE
+#include <dlfcn.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <linux/dma-buf.h>
+#include <linux/udmabuf.h>
+#include <stdarg.h>
+#include <string.h>
+#include <sys/ioctl.h>
+#include <sys/types.h>
+
+static int standin_fd = -1;
+
+static int next_open(const char *name, const char *path, int flags, mode_t mode) {
+  int (*fn)(const char *, int, ...) = (int (*)(const char *, int, ...))dlsym(RTLD_NEXT, name);
+  return fn(path, flags, mode);
+}
+
+static int open_common(const char *name, const char *path, int flags, va_list ap) {
+  mode_t mode = 0;
+  if (flags & (O_CREAT | O_TMPFILE)) mode = va_arg(ap, mode_t);
+  if (path && strcmp(path, "/dev/udmabuf") == 0) {
+    int fd = next_open(name, "/dev/null", O_RDWR | (flags & O_CLOEXEC), 0);
+    standin_fd = fd;
+    return fd;
+  }
+  return next_open(name, path, flags, mode);
+}
+
+int open(const char *path, int flags, ...) {
+  va_list ap;
+  va_start(ap, flags);
+  int fd = open_common("open", path, flags, ap);
+  va_end(ap);
+  return fd;
+}
+
+int open64(const char *path, int flags, ...) {
+  va_list ap;
+  va_start(ap, flags);
+  int fd = open_common("open64", path, flags, ap);
+  va_end(ap);
+  return fd;
+}
+
+int ioctl(int fd, unsigned long request, ...) {
+  va_list ap;
+  va_start(ap, request);
+  void *arg = va_arg(ap, void *);
+  va_end(ap);
+  if (fd >= 0 && fd == standin_fd && request == UDMABUF_CREATE) {
+    const struct udmabuf_create *c = (const struct udmabuf_create *)arg;
+    return fcntl((int)c->memfd, (c->flags & UDMABUF_FLAGS_CLOEXEC) ? F_DUPFD_CLOEXEC : F_DUPFD,
+                 0);
+  }
+  int (*next)(int, unsigned long, ...) =
+      (int (*)(int, unsigned long, ...))dlsym(RTLD_NEXT, "ioctl");
+  int r = next(fd, request, arg);
+  if (r < 0 && errno == ENOTTY && request == DMA_BUF_IOCTL_SYNC) return 0;
+  return r;
+}
