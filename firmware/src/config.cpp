@@ -81,6 +81,11 @@ const std::vector<Field<CameraSourceConfig>>& camera_fields() {
       {"buffers", &C::buffers, 2, 64,
        "dma-buf buffers: the frames a late daemon can still take (a 640 x 360 raw frame is "
        "288 KiB of CMA memory)"},
+      {"sensor_mode", &C::sensor_mode, 0, 0,
+       "pinned sensor mode \"WxH:BITS\" (\"auto\": libcamera's choice; empty: the sensor's "
+       "default for this firmware)"},
+      {"tuning_file", &C::tuning_file, 0, 0,
+       "ISP tuning: a path, \"default\", or empty for the sensor's NoIR tuning"},
   };
   return f;
 }

@@ -66,7 +66,7 @@ std::unique_ptr<FrameSource> make_source(const SourceSpec& spec, const DaemonCon
     }
     case SourceSpec::Kind::kLibcamera:
 #ifdef PT_HAVE_LIBCAMERA
-      return make_libcamera_source(spec.arg, cfg.camera);
+      return make_libcamera_source(spec.arg, cfg.camera, cfg.slot);
 #else
       throw SourceError("this patterntrackd was built without libcamera; use file: or sim");
 #endif
@@ -439,6 +439,7 @@ void Daemon::on_frame(SourceFrame& f) {
   }
   int64_t duration = 0;
   if (cfg_.slot.mode == SlotMode::kPhaseLock && source_->is_camera()) {
+    if (f.control_delay_frames >= 0) phase_lock_->set_control_delay_frames(f.control_delay_frames);
     duration = phase_lock_->on_frame(f.timestamp_ns);
   }
   source_->release(duration);
