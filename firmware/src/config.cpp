@@ -82,10 +82,12 @@ const std::vector<Field<CameraSourceConfig>>& camera_fields() {
        "dma-buf buffers: the frames a late daemon can still take (a 640 x 360 raw frame is "
        "288 KiB of CMA memory)"},
       {"sensor_mode", &C::sensor_mode, 0, 0,
-       "pinned sensor mode \"WxH:BITS\" (\"auto\": libcamera's choice; empty: the sensor's "
-       "default for this firmware)"},
+       "sensor mode \"WxH:BITS\" pinned through SensorConfiguration; empty: the sensor's "
+       "(OV5647 640x480:10, 16.0 ms shortest frame; unpinned, libcamera picks a 32.7 ms mode "
+       "for 640 x 360), IMX296 1456x1088:10; \"auto\": libcamera chooses"},
       {"tuning_file", &C::tuning_file, 0, 0,
-       "ISP tuning: a path, \"default\", or empty for the sensor's NoIR tuning"},
+       "ISP tuning: empty: the OV5647's NoIR tuning (no IR-cut filter), else the IPA's; a "
+       "path; \"default\": the IPA's choice"},
   };
   return f;
 }
@@ -160,7 +162,7 @@ const std::vector<Field<LinkParams>>& link_fields() {
       {"write_timeout_ms", &C::write_timeout_ms, 1, 60000,
        "a write blocked this long fails (host not reading)"},
       {"hid_report_bytes", &C::hid_report_bytes, 64, 1024,
-       "64 (full speed) or 1024 (high speed), must match the gadget"},
+       "1024 (high speed, the shipped gadget) or 64 (full speed), must match the gadget"},
   };
   return f;
 }
@@ -184,13 +186,16 @@ const std::vector<Field<SlotClockConfig>>& slot_clock_fields() {
   using C = SlotClockConfig;
   static const std::vector<Field<C>> f = {
       {"control_delay_frames", &C::control_delay_frames, 0, 16,
-       "frames until a frame-duration request takes effect"},
+       "frames until a frame-duration request takes effect, until the camera has measured it "
+       "from its FrameDuration metadata (the shipped config starts at 6)"},
       {"deadband_us", &C::deadband_ns, 1, 1e6, "phase errors below this are not corrected, us",
        1e3},
       {"max_step_us", &C::max_step_ns, 100, 1e7, "largest one-shot lengthening, us", 1e3},
-      {"min_frame_us", &C::min_frame_ns, 1000, 1e7, "shortest frame the sensor can do, us", 1e3},
+      {"min_frame_us", &C::min_frame_ns, 1000, 1e7, "shortest frame the sensor can do, us (checked at start against the mode's "
+       "FrameDurationLimits)", 1e3},
       {"row_time_us", &C::row_time_ns, 0, 1000,
-       "rolling-shutter line time, us: the whole exposure window is centred in the slot", 1e3},
+       "rolling-shutter line time, us: the whole exposure window (exposure + (rows - 1) x "
+       "row time) is centred in the slot and must fit in it (checked at start)", 1e3},
       {"rows", &C::rows, 0, 8192, "rows read out (rolling shutter)"},
       {"line_us", &C::line_ns, 0, 1000,
        "frame durations are whole lines of this, us (requests rounded, remainder carried)", 1e3},
