@@ -76,7 +76,15 @@ PoseEstimator::PoseEstimator(const PatternModel& model, EstimatorOptions options
 
 Eigen::Matrix3Xd PoseEstimator::on_surface(const Eigen::Matrix3Xd& points) const {
   if (!opt_.surface.enabled) return points;
-  return fit_local_surface(points, opt_.surface).points;
+  {
+    const std::lock_guard<std::mutex> lock(memo_->mu);
+    if (memo_->in.cols() == points.cols() && memo_->in == points) return memo_->out;
+  }
+  Eigen::Matrix3Xd out = fit_local_surface(points, opt_.surface).points;
+  const std::lock_guard<std::mutex> lock(memo_->mu);
+  memo_->in = points;
+  memo_->out = out;
+  return out;
 }
 
 // Adds f to `full` unless a result with the same pose is there; that one then keeps
@@ -135,19 +143,43 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& measured, bool thor
     return est;
   }
   const Eigen::Matrix3Xd P = on_surface(measured);
+  auto settled = [&](const std::vector<RefineResult>& full) {
+    return !full.empty() && full[0].inliers >= opt_.good_fraction * n &&
+           full[0].cost <= opt_.settled_cost;
+  };
+  auto merge = [&](std::vector<RefineResult>& full, std::vector<RefineResult> more) {
+    for (RefineResult& f : more) add_distinct(full, std::move(f));
+    sort_by_cost(full);
+  };
   const std::vector<std::array<int, 4>> quads = candidate_squares(P, opt_.squares);
-  if (quads.empty()) {
+  std::vector<RefineResult> full;
+  if (!quads.empty()) full = search(P, quads, opt_.fast, est, poll);
+  if (!settled(full) && thorough_if_unsettled && !quads.empty())
+    merge(full, search(P, quads, opt_.thorough, est, poll));
+  // Rescue: a frame still unexplained (often a lattice with holes from dim dots, or a
+  // steep view) also gets the squares the wider tests of rescue_squares accept.
+  std::size_t rescued = 0;
+  if (!settled(full) && thorough_if_unsettled && opt_.rescue.max_squares > 0 && !poll.stopped()) {
+    std::vector<std::array<int, 4>> wide = candidate_squares(P, opt_.rescue_squares);
+    auto key = [](std::array<int, 4> q) {
+      std::sort(q.begin(), q.end());
+      return q;
+    };
+    std::vector<std::array<int, 4>> tried;
+    for (const auto& q : quads) tried.push_back(key(q));
+    std::sort(tried.begin(), tried.end());
+    wide.erase(std::remove_if(wide.begin(), wide.end(),
+                              [&](const std::array<int, 4>& q) {
+                                return std::binary_search(tried.begin(), tried.end(), key(q));
+                              }),
+               wide.end());
+    rescued = wide.size();
+    if (!wide.empty()) merge(full, search(P, wide, opt_.rescue, est, poll));
+  }
+  if (quads.empty() && rescued == 0 && full.empty()) {
     est.reason = "no candidate square among the dots";
     watch.stamp(est);
     return est;
-  }
-  std::vector<RefineResult> full = search(P, quads, opt_.fast, est, poll);
-  const bool settled = !full.empty() && full[0].inliers >= opt_.good_fraction * n &&
-                       full[0].cost <= opt_.settled_cost;
-  if (!settled && thorough_if_unsettled) {
-    for (RefineResult& f : search(P, quads, opt_.thorough, est, poll))
-      add_distinct(full, std::move(f));
-    sort_by_cost(full);
   }
   if (poll.stopped()) {
     est = PoseEstimate{};

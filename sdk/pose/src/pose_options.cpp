@@ -75,6 +75,32 @@ const std::vector<OptionField>& option_fields() {
        [](PoseOptions& o) -> OptionRef { return &o.estimator.thorough.quick_refine; }},
       {"thorough_full_refine", "", 0, 1000000.0, false, "thorough pass: best quick results given the full refinement",
        [](PoseOptions& o) -> OptionRef { return &o.estimator.thorough.full_refine; }},
+      {"rescue_min_squares", "", 0, 1e6, false, "rescue pass: candidate squares tried at least",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue.min_squares; }},
+      {"rescue_max_squares", "", 0, 1e6, false, "rescue pass: candidate squares tried at most (0: no rescue)",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue.max_squares; }},
+      {"rescue_classes_expanded", "", 0, 1e6, false, "rescue pass: (class, ordering) pairs expanded to every member",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue.classes_expanded; }},
+      {"rescue_quick_refine", "", 0, 1e6, false, "rescue pass: distinct hypotheses per square given a quick refinement",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue.quick_refine; }},
+      {"rescue_full_refine", "", 0, 1e6, false, "rescue pass: best quick results given the full refinement",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue.full_refine; }},
+      {"rescue_squares_neighbours", "", 3, 64, false, "rescue candidate squares: nearest neighbours per dot",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue_squares.neighbours; }},
+      {"rescue_squares_min_angle_deg", "deg", 0, 180, false, "rescue candidate squares: smallest corner angle",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue_squares.min_angle_deg; }},
+      {"rescue_squares_max_angle_deg", "deg", 0, 180, false, "rescue candidate squares: largest corner angle",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue_squares.max_angle_deg; }},
+      {"rescue_squares_max_side_ratio", "", 1, 100, false, "rescue candidate squares: adjacent sides",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue_squares.max_side_ratio; }},
+      {"rescue_squares_max_opposite_ratio", "", 1, 100, false, "rescue candidate squares: opposite sides",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue_squares.max_opposite_ratio; }},
+      {"rescue_squares_fourth_tolerance", "side", 0, 1, true, "rescue candidate squares: predicted fourth corner",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue_squares.fourth_tolerance; }},
+      {"rescue_squares_planarity_tolerance", "side", 0, 10, true, "rescue candidate squares: out of plane",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue_squares.planarity_tolerance; }},
+      {"rescue_squares_max_candidates", "", 1, 1e6, false, "rescue candidate squares: candidates found at most",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue_squares.max_candidates; }},
       {"relabel_radius", "dots", 0, 20, false, "relabelling sweep: lattice shifts up to this many dots",
        [](PoseOptions& o) -> OptionRef { return &o.estimator.relabel_radius; }},
       {"relabel_refine", "", 0, 1000000.0, false, "best screened relabellings refined from scratch",
@@ -221,6 +247,10 @@ void validate(const PoseOptions& options) {
     refuse("thorough_min_squares", "must be at most thorough_max_squares");
   if (e.surface.min_neighbours > e.surface.neighbours)
     refuse("surface_min_neighbours", "must be at most surface_neighbours");
+  if (e.rescue.min_squares > e.rescue.max_squares)
+    refuse("rescue_min_squares", "must be at most rescue_max_squares");
+  if (e.rescue_squares.min_angle_deg >= e.rescue_squares.max_angle_deg)
+    refuse("rescue_squares_min_angle_deg", "must be below rescue_squares_max_angle_deg");
   if (e.squares.min_angle_deg >= e.squares.max_angle_deg)
     refuse("squares_min_angle_deg", "must be below squares_max_angle_deg");
 }

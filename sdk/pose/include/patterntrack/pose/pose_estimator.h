@@ -28,6 +28,8 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -61,6 +63,18 @@ struct SearchEffort {
   int full_refine;
 };
 
+// Candidate-square tests for steep views and lattices with holes: sides up to 3:1,
+// corners 35-145 deg, opposite sides up to 2.2:1, up to 96 candidates.
+inline CandidateSquareOptions wide_square_options() {
+  CandidateSquareOptions o;
+  o.max_side_ratio = 3.0;
+  o.min_angle_deg = 35.0;
+  o.max_angle_deg = 145.0;
+  o.max_opposite_ratio = 2.2;
+  o.max_candidates = 96;
+  return o;
+}
+
 struct EstimatorOptions {
   int min_points = 5;  // fewer dots: ok = false without searching
   // More points: ok = false without searching ("too many points"). Bounds the work of
@@ -80,6 +94,10 @@ struct EstimatorOptions {
   // frame unsettled (see good_fraction, settled_cost), and both answers compete.
   SearchEffort fast{1, 8, 0, 2, 1};
   SearchEffort thorough{3, 32, 10, 10, 3};
+  // A frame both leave unexplained gets a rescue pass over the further squares that
+  // rescue_squares' wider tests accept (steep views, squares beside holes).
+  SearchEffort rescue{0, 64, 10, 10, 3};
+  CandidateSquareOptions rescue_squares = wide_square_options();
   int relabel_radius = 4;           // sweep: twin x lattice shifts up to this many dots
   int relabel_refine = 3;           // ... best screened relabellings refined from scratch,
   double relabel_margin = 20.0;     // ... if screened within this of the best (sigma^2 summed)
@@ -166,7 +184,12 @@ class PoseEstimator {
   // reason, when there are too few or too many dots to search.
   bool admit(const Eigen::Matrix3Xd& points, PoseEstimate& est) const;
   // The points every entry point works on: moved onto their local surface (opt_.surface).
+  // The last frame's result is kept: a tracker asks several times about one frame.
   Eigen::Matrix3Xd on_surface(const Eigen::Matrix3Xd& points) const;
+  struct SurfaceMemo {
+    std::mutex mu;
+    Eigen::Matrix3Xd in, out;
+  };
   // Fills est from a refined result and accepts it (ok) or says why not; `what` names
   // the result in the reason ("best pose", "refined prior", "twin").
   void take(const RefineResult& r, const std::string& what, PoseEstimate& est) const;
@@ -174,6 +197,7 @@ class PoseEstimator {
 
   PatternIndex index_;
   EstimatorOptions opt_;
+  std::shared_ptr<SurfaceMemo> memo_ = std::make_shared<SurfaceMemo>();
 };
 
 // Throws std::invalid_argument naming the problem when points hold NaN or inf.
