@@ -221,11 +221,12 @@ void bind_pose(py::module_& m) {
       .def_readonly("rms", &PoseEstimate::rms, "inlier ray-angle RMS, radians")
       .def_readonly("cost", &PoseEstimate::cost,
                     "refined cost over all dots, pitch^2 (lower is better)")
-      .def_readonly("ambiguity", &PoseEstimate::ambiguity,
-                    "runner-up score / best score (score = 1 / cost), 0..1. Below 0.5 one frame's "
-                    "answer can be trusted (wrong on none of 360 such frames of the independent "
-                    "bench, docs/robustness.md; contract: at most 0.5 %); near 1 the roll twin or "
-                    "a lattice shift fits as well: let the Tracker decide.")
+      .def_readonly(
+          "ambiguity", &PoseEstimate::ambiguity,
+          "runner-up score / best score (score = 1 / cost), 0..1. Near 1 the roll twin or a "
+          "lattice shift fits as well: let the Tracker decide. Measured on the "
+          "independent bench (docs/robustness.md): of ok frames below 0.5, 0 of 97 "
+          "wrong (tuning seed) and 3 of 157 (1.9 %) wrong (reporting seed).")
       .def_property_readonly(
           "matches",
           [](const PoseEstimate& e) {

@@ -21,10 +21,11 @@
 // Ambiguity is score(runner-up) / score(best) with score = 1 / refined cost,
 // in [0, 1]; near 1 means one frame cannot tell them apart (the near-180-degree
 // roll twin or a minigrid shift) and the runner-up is returned for a tracker.
-// What a caller can act on: an ok estimate with ambiguity < 0.5 was wrong (off
-// by more than 10 cm or 5 deg) on none of 360 such frames of the independent
-// robustness bench (docs/robustness.md; target: at most 0.5 %); above 0.5, a
-// single frame's answer may be the twin or a shift, so wait for the tracker.
+// Measured meaning (independent robustness bench, docs/robustness.md): of ok
+// estimates with ambiguity < 0.5, 0 of 97 were wrong (off by more than 10 cm or
+// 5 deg) on tuning seed 0 and 3 of 157 (1.9 %) on reporting seed 1000; the
+// target of at most 0.5 % is not met yet. Above 0.5, one frame's answer may be
+// the twin or a shift: let the tracker decide.
 #pragma once
 
 #include <Eigen/Core>
@@ -118,7 +119,7 @@ struct PoseEstimate {
   int inliers = 0;
   double rms = 0.0;          // radians, inlier ray-angle RMS
   double cost = 0.0;         // refined cost, pitch^2 (see pose_refiner.h)
-  double ambiguity = 0.0;    // runner-up score / best score, 0..1 (< 0.5: trust one frame)
+  double ambiguity = 0.0;    // runner-up score / best score, 0..1 (see above)
   std::vector<int> matches;  // per input point: model dot id or -1
   bool has_runner_up = false;
   Rigid runner_up_T_viewer_projector;
