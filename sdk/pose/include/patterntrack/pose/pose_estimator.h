@@ -4,7 +4,9 @@
 // the surface the peer's projector lights. Output: T_viewer_projector
 // (x_viewer = R x_projector + t) with the match of each dot to a model dot.
 //
-// Method: candidate squares among the dots (nearest first from the cloud's
+// Method: each point moved along its viewing ray onto its local surface where
+// its neighbours fit a plane (local_surface.h) -> candidate squares among the
+// dots (nearest first from the cloud's
 // centre) -> for each pattern square and all four corner orderings, P4P
 // (Lambda Twist P3P on three corners, the fourth picks the solution) -> coarse
 // score over all dots with early exit -> the best distinct hypotheses refined
@@ -17,7 +19,9 @@
 // its representative square; the sweep then reaches the minigrid-shifted
 // alternatives, and a thorough pass also expands the best (class, ordering)
 // pairs to every member. A fast pass (one square, few refinements) settles most
-// frames; the thorough pass runs only when it does not (SearchEffort).
+// frames; the thorough pass runs only when it does not (SearchEffort), and a
+// rescue pass over the squares that wider tests accept when that leaves the
+// frame unexplained.
 // Ambiguity is score(runner-up) / score(best) with score = 1 / refined cost,
 // in [0, 1]; near 1 means one frame cannot tell them apart (the near-180-degree
 // roll twin or a minigrid shift) and the runner-up is returned for a tracker.
