@@ -4,7 +4,9 @@
 // the surface the peer's projector lights. Output: T_viewer_projector
 // (x_viewer = R x_projector + t) with the match of each dot to a model dot.
 //
-// Method: candidate squares among the dots (nearest first from the cloud's
+// Method: each point moved along its viewing ray onto its local surface where
+// its neighbours fit a plane (local_surface.h) -> candidate squares among the
+// dots (nearest first from the cloud's
 // centre) -> for each pattern square and all four corner orderings, P4P
 // (Lambda Twist P3P on three corners, the fourth picks the solution) -> coarse
 // score over all dots with early exit -> the best distinct hypotheses refined
@@ -17,17 +19,22 @@
 // its representative square; the sweep then reaches the minigrid-shifted
 // alternatives, and a thorough pass also expands the best (class, ordering)
 // pairs to every member. A fast pass (one square, few refinements) settles most
-// frames; the thorough pass runs only when it does not (SearchEffort).
+// frames; the thorough pass runs only when it does not (SearchEffort), and a
+// rescue pass over the squares that wider tests accept when that leaves the
+// frame unexplained.
 // Ambiguity is score(runner-up) / score(best) with score = 1 / refined cost,
 // in [0, 1]; near 1 means one frame cannot tell them apart (the near-180-degree
 // roll twin or a minigrid shift) and the runner-up is returned for a tracker.
-// What a caller can act on: an ok estimate with ambiguity < 0.5 was wrong (off
-// by more than 10 cm or 5 deg) on none of 360 such frames of the independent
-// robustness bench (docs/robustness.md; target: at most 0.5 %); above 0.5, a
-// single frame's answer may be the twin or a shift, so wait for the tracker.
+// Measured meaning (independent robustness bench, docs/robustness.md): of ok
+// estimates with ambiguity < 0.5, 0 of 97 were wrong (off by more than 10 cm or
+// 5 deg) on tuning seed 0 and 3 of 157 (1.9 %) on reporting seed 1000; the
+// target of at most 0.5 % is not met yet. Above 0.5, one frame's answer may be
+// the twin or a shift: let the tracker decide.
 #pragma once
 
 #include <Eigen/Core>
+#include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -61,6 +68,18 @@ struct SearchEffort {
   int full_refine;
 };
 
+// Candidate-square tests for steep views and lattices with holes: sides up to 3:1,
+// corners 35-145 deg, opposite sides up to 2.2:1, up to 96 candidates.
+inline CandidateSquareOptions wide_square_options() {
+  CandidateSquareOptions o;
+  o.max_side_ratio = 3.0;
+  o.min_angle_deg = 35.0;
+  o.max_angle_deg = 145.0;
+  o.max_opposite_ratio = 2.2;
+  o.max_candidates = 96;
+  return o;
+}
+
 struct EstimatorOptions {
   int min_points = 5;  // fewer dots: ok = false without searching
   // More points: ok = false without searching ("too many points"). Bounds the work of
@@ -80,6 +99,10 @@ struct EstimatorOptions {
   // frame unsettled (see good_fraction, settled_cost), and both answers compete.
   SearchEffort fast{1, 8, 0, 2, 1};
   SearchEffort thorough{3, 32, 10, 10, 3};
+  // A frame both leave unexplained gets a rescue pass over the further squares that
+  // rescue_squares' wider tests accept (steep views, squares beside holes).
+  SearchEffort rescue{0, 64, 10, 10, 3};
+  CandidateSquareOptions rescue_squares = wide_square_options();
   int relabel_radius = 4;           // sweep: twin x lattice shifts up to this many dots
   int relabel_refine = 3;           // ... best screened relabellings refined from scratch,
   double relabel_margin = 20.0;     // ... if screened within this of the best (sigma^2 summed)
@@ -100,7 +123,7 @@ struct PoseEstimate {
   int inliers = 0;
   double rms = 0.0;          // radians, inlier ray-angle RMS
   double cost = 0.0;         // refined cost, pitch^2 (see pose_refiner.h)
-  double ambiguity = 0.0;    // runner-up score / best score, 0..1 (< 0.5: trust one frame)
+  double ambiguity = 0.0;    // runner-up score / best score, 0..1 (see above)
   std::vector<int> matches;  // per input point: model dot id or -1
   bool has_runner_up = false;
   Rigid runner_up_T_viewer_projector;
@@ -166,7 +189,12 @@ class PoseEstimator {
   // reason, when there are too few or too many dots to search.
   bool admit(const Eigen::Matrix3Xd& points, PoseEstimate& est) const;
   // The points every entry point works on: moved onto their local surface (opt_.surface).
+  // The last frame's result is kept: a tracker asks several times about one frame.
   Eigen::Matrix3Xd on_surface(const Eigen::Matrix3Xd& points) const;
+  struct SurfaceMemo {
+    std::mutex mu;
+    Eigen::Matrix3Xd in, out;
+  };
   // Fills est from a refined result and accepts it (ok) or says why not; `what` names
   // the result in the reason ("best pose", "refined prior", "twin").
   void take(const RefineResult& r, const std::string& what, PoseEstimate& est) const;
@@ -174,6 +202,7 @@ class PoseEstimator {
 
   PatternIndex index_;
   EstimatorOptions opt_;
+  std::shared_ptr<SurfaceMemo> memo_ = std::make_shared<SurfaceMemo>();
 };
 
 // Throws std::invalid_argument naming the problem when points hold NaN or inf.
