@@ -56,7 +56,7 @@ def simulated(seeds: int, structured: float, random: float) -> None:
     published = pt.PatternModel.builtin("iphone-lidar-published", "all")
     ref = pg.LatticeGeometry().rays()
     f_px = APPROX_CAMERA.fx
-    errors, start_errors, rms = [], [], []
+    errors, start_errors, rms, photos_used = [], [], [], []
     for seed in range(seeds):
         rng = np.random.default_rng([seed, 16])
         true_rays = real_emitter_rays(published, rng, structured, random)
@@ -68,6 +68,10 @@ def simulated(seeds: int, structured: float, random: float) -> None:
                 print(f"  seed {seed} photo {k}: {got}")
                 continue
             photos.append(got)
+        photos_used.append(len(photos))
+        if not photos:
+            print(f"  seed {seed}: no usable photo")
+            continue
         fit = fit_pattern(photos, pg.LatticeGeometry(), f_px)
         errors.append(rotation_aligned_rms_mrad(fit.rays, true_rays))
         start_errors.append(rotation_aligned_rms_mrad(ref, true_rays))
@@ -81,7 +85,7 @@ def simulated(seeds: int, structured: float, random: float) -> None:
         f"SIMULATED emitter {structured} mrad structured + {random} mrad random, 3 photos: "
         f"model error median {np.median(errors):.3f} mrad RMS (start model "
         f"{np.median(start_errors):.3f}), fit residual median {np.median(rms):.3f} px, "
-        f"{seeds} seeds"
+        f"{seeds} seeds, {sum(photos_used)} of {3 * seeds} photos usable"
     )
 
 
