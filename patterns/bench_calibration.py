@@ -56,7 +56,7 @@ def simulated(seeds: int, structured: float, random: float) -> None:
     published = pt.PatternModel.builtin("iphone-lidar-published", "all")
     ref = pg.LatticeGeometry().rays()
     f_px = APPROX_CAMERA.fx
-    errors, start_errors, rms, photos_used = [], [], [], []
+    errors, param_errors, start_errors, rms, photos_used = [], [], [], [], []
     for seed in range(seeds):
         rng = np.random.default_rng([seed, 16])
         true_rays = real_emitter_rays(published, rng, structured, random)
@@ -72,6 +72,8 @@ def simulated(seeds: int, structured: float, random: float) -> None:
         if not photos:
             print(f"  seed {seed}: no usable photo")
             continue
+        parametric = fit_pattern(photos, pg.LatticeGeometry(), f_px, min_photos_per_dot=10**9)
+        param_errors.append(rotation_aligned_rms_mrad(parametric.rays, true_rays))
         fit = fit_pattern(photos, pg.LatticeGeometry(), f_px)
         errors.append(rotation_aligned_rms_mrad(fit.rays, true_rays))
         start_errors.append(rotation_aligned_rms_mrad(ref, true_rays))
@@ -79,11 +81,13 @@ def simulated(seeds: int, structured: float, random: float) -> None:
         print(
             f"  seed {seed}: {len(photos)} photos, {[len(p.lattice_ids) for p in photos]} dots, "
             f"fit {fit.rms_px:.3f} px; model error {errors[-1]:.3f} mrad "
+            f"(parametric only {param_errors[-1]:.3f}) "
             f"(start {start_errors[-1]:.3f}); {fit.corrections_note}"
         )
     print(
         f"SIMULATED emitter {structured} mrad structured + {random} mrad random, 3 photos: "
-        f"model error median {np.median(errors):.3f} mrad RMS (start model "
+        f"model error median {np.median(errors):.3f} mrad RMS, parametric only "
+        f"{np.median(param_errors):.3f} (start model "
         f"{np.median(start_errors):.3f}), fit residual median {np.median(rms):.3f} px, "
         f"{seeds} seeds, {sum(photos_used)} of {3 * seeds} photos usable"
     )
