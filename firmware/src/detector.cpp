@@ -57,14 +57,6 @@ void axis_weights(int n, int tile, std::vector<int>* i0, std::vector<int>* i1,
   }
 }
 
-struct Blob {
-  double sw = 0, swx = 0, swy = 0, swxx = 0, swyy = 0, swxy = 0;
-  int area = 0;
-  int first_y = 0, first_x = 0;
-  float peak = 0, peak_sigma = 1;
-  bool saturated = false, border = false, used = false;
-};
-
 }  // namespace
 
 Detector::Detector(const DetectorParams& params) : params_(params) {
@@ -127,138 +119,25 @@ inline int Detector::u12_at(uint32_t raw, int bit_depth, int x, int y) const {
   return std::clamp(v - dark_[static_cast<std::size_t>(y) * width_ + x] + kDarkPedestal, 0, 4095);
 }
 
-PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
-  // One sweep down the frame, each stage a few rows behind the one it reads,
-  // so the rows in reach stay in cache: input row -> u12 (minus dark) ->
-  // horizontal sums (a ring of rows) -> S row y; the opening's rows for row
-  // y - R; B row y - 2R. Only S and B are whole images.
-  const int w = width_, h = height_;
-  const std::size_t n = static_cast<std::size_t>(w) * h;
-  // 8 samples of padding: label() reads whole words of 8 pixels.
-  smooth_.resize(n + 8);
-  back_.resize(n + 8);
-  row_u12_.resize(static_cast<std::size_t>(w));
+namespace {
 
-  // Input row y in u12 (minus dark + pedestal), into row_u12_.
-  auto load_row = [&](int y) PT_INLINE {
-    uint16_t* __restrict out = row_u12_.data();
-    const uint8_t* row = im.data + static_cast<std::size_t>(y) * im.stride_bytes;
-    if (im.bit_depth == 8) {
-      PT_UNROLL
-      for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(row[x] << 4);
-    } else {
-      const auto* r16 = reinterpret_cast<const uint16_t*>(row);
-      PT_UNROLL
-      for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(r16[x] >> 4);
-    }
-    if (dark_on_) {
-      const uint16_t* __restrict d = &dark_[static_cast<std::size_t>(y) * w];
-      PT_UNROLL
-      for (int x = 0; x < w; ++x) {
-        const int v = static_cast<int>(out[x]) - d[x] + kDarkPedestal;
-        out[x] = static_cast<uint16_t>(std::clamp(v, 0, 4095));
-      }
-    }
-  };
+// Running extremum over k = 2r + 1 samples of a padded row, by doubling:
+// e_2p[i] = ext(e_p[i], e_p[i + p]) spans 2p samples, and k samples are
+// ext(e_p[i], e_p[i + k - p]) for the largest p <= k, so ~log2(k) + 1
+// operations per pixel whatever r is.
+struct RunningExtremum {
+  int w = 0, r = 0, k = 1, p_max = 1, len = 0;  // len: padded row, r replicated samples each side
 
-  // S = K (x) K * work with integer weights summing to 16 (S in u12 / 16).
-  //   binomial 3x3: [1 2 1] x [1 2 1]; box 3x3: [1 1 1] x [1 1 1] * 16/9 (rounded);
-  //   box 5x5: [1 1 1 1 1]^2 * 16/25; none: 16 * work.
-  const int mode = params_.smooth;
-  const int rs = mode == 0 ? 0 : mode == 2 ? 2 : 1;
-  const int ns = 2 * rs + 1;  // rows of horizontal sums in the ring
-  hsum_.resize(static_cast<std::size_t>(ns) * w);
-  auto hsum_row = [&](int y) PT_INLINE {
-    // Horizontal sums (no normalisation yet): binomial weights 1 2 1 (sum 4), box all 1.
-    load_row(y);
-    const uint16_t* __restrict in = row_u12_.data();
-    uint16_t* __restrict out = &hsum_[static_cast<std::size_t>(y % ns) * w];
-    auto at = [&](int x) { return static_cast<int>(in[std::clamp(x, 0, w - 1)]); };
-    auto edge = [&](int x) {
-      int acc = 0;
-      if (mode == 3)
-        acc = at(x - 1) + 2 * at(x) + at(x + 1);
-      else
-        for (int i = -rs; i <= rs; ++i) acc += at(x + i);
-      return acc;
-    };
-    // Sums stay below 65536: binomial <= 4 * 4095, box <= 5 * 4095.
-    if (mode == 3) {
-      PT_UNROLL
-      for (int x = 1; x < w - 1; ++x) {
-        out[x] = static_cast<uint16_t>(in[x - 1] + 2 * in[x] + in[x + 1]);
-      }
-    } else if (rs == 1) {
-      PT_UNROLL
-      for (int x = 1; x < w - 1; ++x) out[x] = static_cast<uint16_t>(in[x - 1] + in[x] + in[x + 1]);
-    } else {
-      PT_UNROLL
-      for (int x = 2; x < w - 2; ++x) {
-        out[x] = static_cast<uint16_t>(in[x - 2] + in[x - 1] + in[x] + in[x + 1] + in[x + 2]);
-      }
-    }
-    for (int x = 0; x < std::min(rs, w); ++x) out[x] = static_cast<uint16_t>(edge(x));
-    for (int x = std::max(rs, w - rs); x < w; ++x) out[x] = static_cast<uint16_t>(edge(x));
-  };
-  int next_hsum = 0;  // first row not yet in the ring
-  auto smooth_row = [&](int y) PT_INLINE {
-    uint16_t* __restrict out = &smooth_[static_cast<std::size_t>(y) * w];
-    if (mode == 0) {
-      load_row(y);
-      const uint16_t* __restrict in = row_u12_.data();
-      PT_UNROLL
-      for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(in[x] << 4);
-      return;
-    }
-    for (const int last = std::min(h - 1, y + rs); next_hsum <= last;) hsum_row(next_hsum++);
-    // Vertical pass and normalisation to a total weight of 16.
-    const uint16_t* rows[5];
-    for (int i = -rs; i <= rs; ++i) {
-      rows[i + rs] = &hsum_[static_cast<std::size_t>(std::clamp(y + i, 0, h - 1) % ns) * w];
-    }
-    if (mode == 3) {  // weights total 16 already
-      PT_UNROLL
-      for (int x = 0; x < w; ++x) {
-        out[x] = static_cast<uint16_t>(rows[0][x] + 2 * rows[1][x] + rows[2][x]);
-      }
-    } else if (rs == 1) {  // total 9 -> 16
-      PT_UNROLL
-      for (int x = 0; x < w; ++x) {
-        const uint32_t acc = static_cast<uint32_t>(rows[0][x]) + rows[1][x] + rows[2][x];
-        out[x] = static_cast<uint16_t>((acc * 16u + 4u) / 9u);
-      }
-    } else {  // total 25 -> 16
-      PT_UNROLL
-      for (int x = 0; x < w; ++x) {
-        const uint32_t acc =
-            static_cast<uint32_t>(rows[0][x]) + rows[1][x] + rows[2][x] + rows[3][x] + rows[4][x];
-        out[x] = static_cast<uint16_t>((acc * 16u + 12u) / 25u);
-      }
-    }
-  };
+  RunningExtremum(int width, int radius) : w(width), r(radius), k(2 * radius + 1) {
+    while (2 * p_max <= k) p_max *= 2;
+    len = w + 2 * r;
+  }
 
-  // B = grey opening (erosion then dilation) of S with a square of side
-  // k = 2R + 1; borders replicate. Each is separable and its two axes commute,
-  // so per row: erode columns (into a padded row), erode and dilate the row,
-  // then dilate columns over a ring of 2R + 1 such rows.
-  // Rows: a running extremum over k samples by doubling: e_2p[i] = ext(e_p[i],
-  // e_p[i + p]) spans 2p samples, and k = ext(e_p[i], e_p[i + k - p]) for the
-  // largest p <= k, so ~log2(k) + 1 operations per pixel whatever R is.
-  const int r = params_.background_radius;
-  const int k = 2 * r + 1;
-  int p_max = 1;
-  while (2 * p_max <= k) p_max *= 2;
-  const int len = w + 2 * r;  // a padded row: r replicated samples each side
-  ext_a_.resize(static_cast<std::size_t>(len));
-  ext_b_.resize(ext_a_.size());
-  ext_c_.resize(ext_a_.size());
-  opened_.resize(static_cast<std::size_t>(k) * w);
-  const auto lower = [](uint16_t p, uint16_t q) PT_INLINE { return std::min(p, q); };
-  const auto upper = [](uint16_t p, uint16_t q) PT_INLINE { return std::max(p, q); };
-  // Running extremum of the padded row in `a` (its middle w samples set) into
-  // dst[0..w); b is scratch of the same size, dst is neither. The last level
-  // is not stored: each of its two samples is two of the level before.
-  auto row_ext = [&](uint16_t* a, uint16_t* b, uint16_t* __restrict dst, auto ext) PT_INLINE {
+  // Extremum of the padded row in `a` (its middle w samples set) into dst[0..w);
+  // b is scratch of the same size, dst is neither. The last level is not
+  // stored: each of its two samples is two of the level before.
+  template <typename Ext>
+  PT_INLINE void row(uint16_t* a, uint16_t* b, uint16_t* __restrict dst, Ext ext) const {
     std::fill(a, a + r, a[r]);
     std::fill(a + r + w, a + len, a[r + w - 1]);
     const int half = p_max / 2;
@@ -277,23 +156,20 @@ PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
     for (int x = 0; x < w; ++x) {
       dst[x] = ext(ext(q[x], q[x + half]), ext(q2[x], q2[x + half]));
     }
-  };
-  // Row j of `img` (a ring of `ring` rows, or 0: the whole image), clamped to the frame.
-  auto row_of = [&](const uint16_t* img, int ring, int j) PT_INLINE {
-    const int c = std::clamp(j, 0, h - 1);
-    return &img[static_cast<std::size_t>(ring ? c % ring : c) * w];
-  };
+  }
+
   // dst = extremum of the rows of `img` within r of row y, three pairs of rows a pass.
-  auto col_ext = [&](const uint16_t* img, int ring, int y, uint16_t* __restrict dst,
-                     auto ext) PT_INLINE {
+  template <typename Ext>
+  PT_INLINE void column(const RowSpan<uint16_t>& img, int y, uint16_t* __restrict dst,
+                        Ext ext) const {
     for (int i = 1; i <= r; i += 3) {
-      const uint16_t* __restrict a0 = row_of(img, ring, y - i);
-      const uint16_t* __restrict a1 = row_of(img, ring, y + i);
-      const uint16_t* __restrict b0 = row_of(img, ring, y - std::min(i + 1, r));
-      const uint16_t* __restrict b1 = row_of(img, ring, y + std::min(i + 1, r));
-      const uint16_t* __restrict c0 = row_of(img, ring, y - std::min(i + 2, r));
-      const uint16_t* __restrict c1 = row_of(img, ring, y + std::min(i + 2, r));
-      const uint16_t* __restrict e = row_of(img, ring, y);
+      const uint16_t* __restrict a0 = img.row(y - i);
+      const uint16_t* __restrict a1 = img.row(y + i);
+      const uint16_t* __restrict b0 = img.row(y - std::min(i + 1, r));
+      const uint16_t* __restrict b1 = img.row(y + std::min(i + 1, r));
+      const uint16_t* __restrict c0 = img.row(y - std::min(i + 2, r));
+      const uint16_t* __restrict c1 = img.row(y + std::min(i + 2, r));
+      const uint16_t* __restrict e = img.row(y);
       if (i == 1) {
         PT_UNROLL
         for (int x = 0; x < w; ++x) {
@@ -306,21 +182,155 @@ PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
         }
       }
     }
-  };
-  auto open_row = [&](int y) PT_INLINE {
-    col_ext(smooth_.data(), 0, y, ext_a_.data() + r, lower);
-    row_ext(ext_a_.data(), ext_b_.data(), ext_c_.data() + r, lower);
-    row_ext(ext_c_.data(), ext_b_.data(), &opened_[static_cast<std::size_t>(y % k) * w], upper);
-  };
-  for (int y = 0; y < h + 2 * r; ++y) {
-    if (y < h) smooth_row(y);
-    if (y >= r && y - r < h) open_row(y - r);
-    if (y >= 2 * r) {
-      col_ext(opened_.data(), k, y - 2 * r, &back_[static_cast<std::size_t>(y - 2 * r) * w], upper);
+  }
+};
+
+struct Lower {
+  PT_INLINE uint16_t operator()(uint16_t p, uint16_t q) const { return std::min(p, q); }
+};
+struct Upper {
+  PT_INLINE uint16_t operator()(uint16_t p, uint16_t q) const { return std::max(p, q); }
+};
+
+// Horizontal radius of the detection image's kernel for `smooth` (0 none, 1 and 3: 3x3, 2: 5x5).
+inline int smoothing_radius(int smooth) { return smooth == 0 ? 0 : smooth == 2 ? 2 : 1; }
+
+}  // namespace
+
+PT_INLINE inline void Detector::load_row(const ImageView& im, int y) {
+  const int w = width_;
+  uint16_t* __restrict out = row_u12_.data();
+  const uint8_t* row = im.data + static_cast<std::size_t>(y) * im.stride_bytes;
+  if (im.bit_depth == 8) {
+    PT_UNROLL
+    for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(row[x] << 4);
+  } else {
+    const auto* r16 = reinterpret_cast<const uint16_t*>(row);
+    PT_UNROLL
+    for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(r16[x] >> 4);
+  }
+  if (dark_on_) {
+    const uint16_t* __restrict d = &dark_[static_cast<std::size_t>(y) * w];
+    PT_UNROLL
+    for (int x = 0; x < w; ++x) {
+      const int v = static_cast<int>(out[x]) - d[x] + kDarkPedestal;
+      out[x] = static_cast<uint16_t>(std::clamp(v, 0, 4095));
     }
   }
+}
 
-  if (params_.background_smooth > 0) smooth_background();
+// Horizontal sums of input row y (no normalisation yet): binomial weights 1 2 1
+// (sum 4), box all 1. Sums stay below 65536: binomial <= 4 * 4095, box <= 5 * 4095.
+PT_INLINE inline void Detector::sum_row(const ImageView& im, int y) {
+  const int w = width_, mode = params_.smooth, rs = smoothing_radius(mode);
+  load_row(im, y);
+  const uint16_t* __restrict in = row_u12_.data();
+  uint16_t* __restrict out = sums_.row(y);
+  auto at = [&](int x) { return static_cast<int>(in[std::clamp(x, 0, w - 1)]); };
+  auto edge = [&](int x) {
+    int acc = 0;
+    if (mode == 3)
+      acc = at(x - 1) + 2 * at(x) + at(x + 1);
+    else
+      for (int i = -rs; i <= rs; ++i) acc += at(x + i);
+    return acc;
+  };
+  if (mode == 3) {
+    PT_UNROLL
+    for (int x = 1; x < w - 1; ++x) {
+      out[x] = static_cast<uint16_t>(in[x - 1] + 2 * in[x] + in[x + 1]);
+    }
+  } else if (rs == 1) {
+    PT_UNROLL
+    for (int x = 1; x < w - 1; ++x) out[x] = static_cast<uint16_t>(in[x - 1] + in[x] + in[x + 1]);
+  } else {
+    PT_UNROLL
+    for (int x = 2; x < w - 2; ++x) {
+      out[x] = static_cast<uint16_t>(in[x - 2] + in[x - 1] + in[x] + in[x + 1] + in[x + 2]);
+    }
+  }
+  for (int x = 0; x < std::min(rs, w); ++x) out[x] = static_cast<uint16_t>(edge(x));
+  for (int x = std::max(rs, w - rs); x < w; ++x) out[x] = static_cast<uint16_t>(edge(x));
+}
+
+// S row y = K (x) K * work with integer weights summing to 16 (S in u12 / 16):
+//   binomial 3x3: [1 2 1] x [1 2 1]; box 3x3: [1 1 1] x [1 1 1] * 16/9 (rounded);
+//   box 5x5: [1 1 1 1 1]^2 * 16/25; none: 16 * work.
+PT_INLINE inline void Detector::smooth_row(const ImageView& im, int y) {
+  const int w = width_, h = height_, mode = params_.smooth, rs = smoothing_radius(mode);
+  uint16_t* __restrict out = &smooth_[static_cast<std::size_t>(y) * w];
+  if (mode == 0) {
+    load_row(im, y);
+    const uint16_t* __restrict in = row_u12_.data();
+    PT_UNROLL
+    for (int x = 0; x < w; ++x) out[x] = static_cast<uint16_t>(in[x] << 4);
+    return;
+  }
+  for (const int last = std::min(h - 1, y + rs); summed_rows_ <= last;) sum_row(im, summed_rows_++);
+  // Vertical pass and normalisation to a total weight of 16.
+  const RowSpan<uint16_t> sums = sums_.span(h);
+  const uint16_t* rows[5];
+  for (int i = -rs; i <= rs; ++i) rows[i + rs] = sums.row(y + i);
+  if (mode == 3) {  // weights total 16 already
+    PT_UNROLL
+    for (int x = 0; x < w; ++x) {
+      out[x] = static_cast<uint16_t>(rows[0][x] + 2 * rows[1][x] + rows[2][x]);
+    }
+  } else if (rs == 1) {  // total 9 -> 16
+    PT_UNROLL
+    for (int x = 0; x < w; ++x) {
+      const uint32_t acc = static_cast<uint32_t>(rows[0][x]) + rows[1][x] + rows[2][x];
+      out[x] = static_cast<uint16_t>((acc * 16u + 4u) / 9u);
+    }
+  } else {  // total 25 -> 16
+    PT_UNROLL
+    for (int x = 0; x < w; ++x) {
+      const uint32_t acc =
+          static_cast<uint32_t>(rows[0][x]) + rows[1][x] + rows[2][x] + rows[3][x] + rows[4][x];
+      out[x] = static_cast<uint16_t>((acc * 16u + 12u) / 25u);
+    }
+  }
+}
+
+// Row y of the opening before its column dilation: S eroded over columns (into
+// a padded row), then eroded and dilated along the row, into opened_.
+template <typename Extremum>
+PT_INLINE inline void Detector::open_row(int y, const Extremum& ext) {
+  const int r = ext.r;
+  ext.column({smooth_.data(), width_, height_, 0}, y, ext_a_.data() + r, Lower{});
+  ext.row(ext_a_.data(), ext_b_.data(), ext_c_.data() + r, Lower{});
+  ext.row(ext_c_.data(), ext_b_.data(), opened_.row(y), Upper{});
+}
+
+// Stages 1-3 (dark frame, S, the opening B) in one sweep down the frame, each
+// a few rows behind the one it reads, so the rows in reach stay in cache: input
+// row -> u12 (minus dark) -> horizontal sums (a ring of rows) -> S row y; the
+// opening's rows for row y - R; B row y - 2R. Only S and B are whole images.
+// B = grey opening (erosion then dilation) of S with a square of side
+// k = 2R + 1, borders replicated; each is separable and its two axes commute.
+PT_PIXEL_LOOPS void Detector::filter(const ImageView& im) {
+  const int w = width_, h = height_;
+  const std::size_t n = static_cast<std::size_t>(w) * h;
+  // 8 samples of padding: label() reads whole words of 8 pixels.
+  smooth_.resize(n + 8);
+  back_.resize(n + 8);
+  row_u12_.resize(static_cast<std::size_t>(w));
+  sums_.resize(2 * smoothing_radius(params_.smooth) + 1, w);
+  summed_rows_ = 0;
+  const RunningExtremum ext(w, params_.background_radius);
+  const int r = ext.r;
+  ext_a_.resize(static_cast<std::size_t>(ext.len));
+  ext_b_.resize(ext_a_.size());
+  ext_c_.resize(ext_a_.size());
+  opened_.resize(ext.k, w);
+  for (int y = 0; y < h + 2 * r; ++y) {
+    if (y < h) smooth_row(im, y);
+    if (y >= r && y - r < h) open_row(y - r, ext);
+    if (y >= 2 * r) {
+      ext.column(opened_.span(h), y - 2 * r, &back_[static_cast<std::size_t>(y - 2 * r) * w],
+                 Upper{});
+    }
+  }
 }
 
 // Box mean of side 2b + 1 over the opening (rows, then columns; borders
@@ -387,181 +397,175 @@ inline int count_le(const int32_t* __restrict v, int n, int32_t c) {
 
 }  // namespace
 
-PT_PIXEL_LOOPS void Detector::tile_statistics() {
+// Samples of every tile of tile row ty: S - B on every other row, every 4th
+// column (staggered by 2); their sums, extremes, lattice step and the bracket
+// in which their median lies.
+PT_INLINE inline void Detector::sample_tiles(int ty) {
   const int t = params_.tile_px;
-  gx_ = (width_ + t - 1) / t;
-  gy_ = (height_ + t - 1) / t;
-  tile_bg_.assign(static_cast<std::size_t>(gx_) * gy_, 0);
-  tile_thr_.assign(tile_bg_.size(), 0);
-  tile_sigma_.assign(tile_bg_.size(), 0);
-  // Samples per tile: every other row, every 4th column (staggered by 2).
-  const std::size_t cap = static_cast<std::size_t>((t + 1) / 2) * ((t + 3) / 4) + 1;
-  samples_.resize(cap * gx_);
-  squares_.resize(cap * gx_);
-  fits_.resize(static_cast<std::size_t>(gx_));
-  // With t a multiple of 4 every tile samples the same grid (even rows y,
-  // columns x = (y & 2) + 4 j), and when both staggers reach the same last
-  // column (width % 4 is 0 or 3) each grid column has a sample in every
-  // sampled row: a tile row's samples are stored column by column, so each
-  // tile's are contiguous where they are gathered (the statistics below do
-  // not depend on the order of a tile's samples).
-  const bool on_grid = t % 4 == 0 && (width_ % 4 == 0 || width_ % 4 == 3);
-  const int gw = (width_ + 3) / 4;  // grid columns
-  const int t4 = t / 4;             // grid columns per tile
-  // Noise floor in S units (u12 / 16).
-  const float floor_sigma = static_cast<float>(params_.noise_floor_dn) / scale8_ * 16.0f;
-  // A tile row at a time, each step over all its tiles in turn: the tiles'
-  // chains of dependent steps (bisection, clipping) then overlap.
-  for (int ty = 0; ty < gy_; ++ty) {
-    const int y0 = ty * t, y1 = std::min(height_, (ty + 1) * t);
-    const int rows = (y1 - y0 + 1) / 2;  // sampled rows
-    for (int y = y0; on_grid && y < y1; y += 2) {
-      const uint16_t* __restrict sm = &smooth_[static_cast<std::size_t>(y) * width_];
-      const uint16_t* __restrict bk = &back_[static_cast<std::size_t>(y) * width_];
-      int32_t* __restrict g = &samples_[static_cast<std::size_t>((y - y0) / 2)];
-      const int o = y & 2;
-      PT_UNROLL
-      for (int j = 0; j < gw; ++j) {
-        g[static_cast<std::size_t>(j) * rows] = static_cast<int32_t>(sm[o + 4 * j]) - bk[o + 4 * j];
-      }
-    }
-    for (int tx = 0; tx < gx_; ++tx) {
-      TileFit& f = fits_[tx];
-      f.first = on_grid ? static_cast<std::size_t>(tx) * t4 * rows : tx * cap;
-      int32_t* __restrict const smp = &samples_[f.first];
-      uint32_t* __restrict const sq = &squares_[f.first];
-      int n = 0;
-      if (on_grid) {
-        n = std::min(t4, gw - tx * t4) * rows;
-      } else {
-        const int x1 = std::min(width_, (tx + 1) * t);
-        for (int y = y0; y < y1; y += 2) {
-          const int x0 = tx * t + (y & 2);
-          const int cnt = std::max(0, (x1 - x0 + 3) / 4);
-          const uint16_t* __restrict sm = &smooth_[static_cast<std::size_t>(y) * width_];
-          const uint16_t* __restrict bk = &back_[static_cast<std::size_t>(y) * width_];
-          for (int i = 0; i < cnt; ++i) {
-            smp[n + i] = static_cast<int32_t>(sm[x0 + 4 * i]) - bk[x0 + 4 * i];
-          }
-          n += cnt;
-        }
-      }
-      if (n == 0) smp[n++] = 0;
-      // Sums of v and v^2, exact: |v| < 2^16, so v^2 fits uint32 (taken modulo
-      // 2^32, which is exact) and the sums int64 / uint64.
-      // Also the bits in which samples differ from the first (8-bit input
-      // gives multiples of 16, its low 4 bits never do).
-      const int32_t v0 = smp[0];
-      int32_t lo = v0, hi = v0;
-      int64_t s1 = 0;
-      uint64_t s2 = 0;
-      uint32_t differ = 0;
-      PT_UNROLL
-      for (int k = 0; k < n; ++k) {
-        const int32_t v = smp[k];
-        const uint32_t uv = static_cast<uint32_t>(v);
-        sq[k] = uv * uv;
-        lo = std::min(lo, v);
-        hi = std::max(hi, v);
-        s1 += v;
-        s2 += sq[k];
-        differ |= uv ^ static_cast<uint32_t>(v0);
-      }
-      f.n = n;
-      f.lo = lo;
-      f.hi = hi;
-      f.s1 = s1;
-      f.s2 = s2;
-      f.centre = static_cast<double>(s1) / n;
-      f.sd = std::sqrt(std::max(0.0, static_cast<double>(s2) / n - f.centre * f.centre));
-      // The median lies within one standard deviation of the mean (one more
-      // unit each side covers the rounding of centre and sd), on the lattice
-      // v0 + 2^step k of all samples: bisection runs on k.
-      const int32_t m_lo = std::max(lo, static_cast<int32_t>(std::floor(f.centre - f.sd)) - 1);
-      const int32_t m_hi = std::min(hi, static_cast<int32_t>(std::ceil(f.centre + f.sd)) + 1);
-      f.v0 = v0;
-      f.step = 0;
-      while (f.step < 16 && !((differ >> f.step) & 1u)) ++f.step;  // |v - v0| < 2^17
-      f.below = (m_lo - 1 - v0) >> f.step;  // rounded down: v0 + 2^step below <= m_lo - 1
-      f.at = -((v0 - m_hi) >> f.step);      // rounded up: v0 + 2^step at >= m_hi
-      f.clipped = false;
-    }
-    // Offset: the median (element of rank n / 2, what nth_element gives), the
-    // least c with more than n / 2 samples <= c, by bisection on c: each step
-    // one branch-free count over the tile (vectorised).
-    for (bool open = true; open;) {
-      open = false;
-      for (int tx = 0; tx < gx_; ++tx) {
-        TileFit& f = fits_[tx];
-        if (f.at - f.below <= 1) continue;
-        open = true;
-        const int32_t mid = f.below + (f.at - f.below) / 2;
-        if (count_le(&samples_[f.first], f.n, f.v0 + mid * (1 << f.step)) > f.n / 2) {
-          f.at = mid;
-        } else {
-          f.below = mid;
-        }
-      }
-    }
-    // Noise: standard deviation clipped at 3 sigma around the median, twice.
-    for (int tx = 0; tx < gx_; ++tx) {
-      TileFit& f = fits_[tx];
-      f.median = f.v0 + f.at * (1 << f.step);
-      f.centre = static_cast<float>(f.median);
-    }
-    for (int it = 0; it < 2; ++it) {
-      for (int tx = 0; tx < gx_; ++tx) {
-        TileFit& f = fits_[tx];
-        if (f.clipped) continue;
-        const int32_t* __restrict smp = &samples_[f.first];
-        const uint32_t* __restrict sq = &squares_[f.first];
-        const int clip_lo = static_cast<int>(std::ceil(f.centre - 3.0 * f.sd));
-        const int clip_hi = static_cast<int>(std::floor(f.centre + 3.0 * f.sd));
-        // No sample outside the clip range (most tiles): the sums are the tile's.
-        const bool all_in = f.lo >= clip_lo && f.hi <= clip_hi;
-        int64_t c1 = all_in ? f.s1 : 0;
-        uint64_t c2 = all_in ? f.s2 : 0;
-        int cnt = all_in ? f.n : 0;
-        // In chunks whose sums fit 32-bit lanes: |v| and the 16-bit halves of v^2 are < 2^16.
-        for (int k0 = 0; !all_in && k0 < f.n; k0 += kClipChunk) {
-          int32_t a1 = 0, ac = 0;
-          uint32_t a2_lo = 0, a2_hi = 0;
-          PT_UNROLL
-          for (int k = k0; k < std::min(f.n, k0 + kClipChunk); ++k) {
-            const int32_t v = smp[k];
-            const int32_t in = (v >= clip_lo) & (v <= clip_hi);
-            const uint32_t keep = 0u - static_cast<uint32_t>(in);
-            a1 += v & static_cast<int32_t>(keep);
-            a2_lo += sq[k] & keep & 0xffffu;
-            a2_hi += (sq[k] & keep) >> 16;
-            ac += in;
-          }
-          c1 += a1;
-          c2 += (static_cast<uint64_t>(a2_hi) << 16) + a2_lo;
-          cnt += ac;
-        }
-        if (cnt < 2) {
-          f.clipped = true;
-          continue;
-        }
-        f.centre = static_cast<double>(c1) / cnt;
-        f.sd = std::sqrt(std::max(0.0, static_cast<double>(c2) / cnt - f.centre * f.centre));
-      }
-    }
-    for (int tx = 0; tx < gx_; ++tx) {
-      const TileFit& f = fits_[tx];
-      const float median = static_cast<float>(f.median);
-      const float sigma = std::max(static_cast<float>(f.sd), floor_sigma);
-      const std::size_t i = static_cast<std::size_t>(ty) * gx_ + tx;
-      tile_bg_[i] = median;
-      tile_sigma_[i] = sigma;
-      tile_thr_[i] = median + (params_.threshold_dn > 0
-                                   ? static_cast<float>(params_.threshold_dn) / scale8_ * 16.0f
-                                   : static_cast<float>(params_.threshold_sigma) * sigma);
+  const TileSampling g = sampling_;  // a copy: its fields stay in registers
+  const int y0 = ty * t, y1 = std::min(height_, (ty + 1) * t);
+  const int rows = (y1 - y0 + 1) / 2;  // sampled rows
+  for (int y = y0; g.on_grid && y < y1; y += 2) {
+    const uint16_t* __restrict sm = &smooth_[static_cast<std::size_t>(y) * width_];
+    const uint16_t* __restrict bk = &back_[static_cast<std::size_t>(y) * width_];
+    int32_t* __restrict col = &samples_[static_cast<std::size_t>((y - y0) / 2)];
+    const int o = y & 2;
+    PT_UNROLL
+    for (int j = 0; j < g.grid_columns; ++j) {
+      col[static_cast<std::size_t>(j) * rows] = static_cast<int32_t>(sm[o + 4 * j]) - bk[o + 4 * j];
     }
   }
-  // The threshold interpolated along x once per tile row, rounded down (label()
-  // interpolates between tile rows); background and noise only where blobs are.
+  for (int tx = 0; tx < gx_; ++tx) {
+    TileFit& f = fits_[tx];
+    f.first = g.on_grid ? static_cast<std::size_t>(tx) * g.tile_columns * rows : tx * g.cap;
+    int32_t* __restrict const smp = &samples_[f.first];
+    uint32_t* __restrict const sq = &squares_[f.first];
+    int n = 0;
+    if (g.on_grid) {
+      n = std::min(g.tile_columns, g.grid_columns - tx * g.tile_columns) * rows;
+    } else {
+      const int x1 = std::min(width_, (tx + 1) * t);
+      for (int y = y0; y < y1; y += 2) {
+        const int x0 = tx * t + (y & 2);
+        const int cnt = std::max(0, (x1 - x0 + 3) / 4);
+        const uint16_t* __restrict sm = &smooth_[static_cast<std::size_t>(y) * width_];
+        const uint16_t* __restrict bk = &back_[static_cast<std::size_t>(y) * width_];
+        for (int i = 0; i < cnt; ++i) {
+          smp[n + i] = static_cast<int32_t>(sm[x0 + 4 * i]) - bk[x0 + 4 * i];
+        }
+        n += cnt;
+      }
+    }
+    if (n == 0) smp[n++] = 0;
+    // Sums of v and v^2, exact: |v| < 2^16, so v^2 fits uint32 (taken modulo
+    // 2^32, which is exact) and the sums int64 / uint64.
+    // Also the bits in which samples differ from the first (8-bit input
+    // gives multiples of 16, its low 4 bits never do).
+    const int32_t v0 = smp[0];
+    int32_t lo = v0, hi = v0;
+    int64_t s1 = 0;
+    uint64_t s2 = 0;
+    uint32_t differ = 0;
+    PT_UNROLL
+    for (int k = 0; k < n; ++k) {
+      const int32_t v = smp[k];
+      const uint32_t uv = static_cast<uint32_t>(v);
+      sq[k] = uv * uv;
+      lo = std::min(lo, v);
+      hi = std::max(hi, v);
+      s1 += v;
+      s2 += sq[k];
+      differ |= uv ^ static_cast<uint32_t>(v0);
+    }
+    f.n = n;
+    f.lo = lo;
+    f.hi = hi;
+    f.s1 = s1;
+    f.s2 = s2;
+    f.centre = static_cast<double>(s1) / n;
+    f.sd = std::sqrt(std::max(0.0, static_cast<double>(s2) / n - f.centre * f.centre));
+    // The median lies within one standard deviation of the mean (one more
+    // unit each side covers the rounding of centre and sd), on the lattice
+    // v0 + 2^step k of all samples: bisection runs on k.
+    const int32_t m_lo = std::max(lo, static_cast<int32_t>(std::floor(f.centre - f.sd)) - 1);
+    const int32_t m_hi = std::min(hi, static_cast<int32_t>(std::ceil(f.centre + f.sd)) + 1);
+    f.v0 = v0;
+    f.step = 0;
+    while (f.step < 16 && !((differ >> f.step) & 1u)) ++f.step;  // |v - v0| < 2^17
+    f.below = (m_lo - 1 - v0) >> f.step;  // rounded down: v0 + 2^step below <= m_lo - 1
+    f.at = -((v0 - m_hi) >> f.step);      // rounded up: v0 + 2^step at >= m_hi
+    f.clipped = false;
+  }
+}
+
+// Offset: the median (element of rank n / 2, what nth_element gives), the
+// least c with more than n / 2 samples <= c, by bisection on c: each step one
+// branch-free count over the tile (vectorised), all tiles of the row in turn
+// so that their chains of dependent steps overlap.
+PT_INLINE inline void Detector::bisect_medians() {
+  for (bool open = true; open;) {
+    open = false;
+    for (int tx = 0; tx < gx_; ++tx) {
+      TileFit& f = fits_[tx];
+      if (f.at - f.below <= 1) continue;
+      open = true;
+      const int32_t mid = f.below + (f.at - f.below) / 2;
+      if (count_le(&samples_[f.first], f.n, f.v0 + mid * (1 << f.step)) > f.n / 2) {
+        f.at = mid;
+      } else {
+        f.below = mid;
+      }
+    }
+  }
+  for (int tx = 0; tx < gx_; ++tx) {
+    TileFit& f = fits_[tx];
+    f.median = f.v0 + f.at * (1 << f.step);
+    f.centre = static_cast<float>(f.median);
+  }
+}
+
+// Noise: standard deviation clipped at 3 sigma around the median, twice.
+PT_INLINE inline void Detector::clip_noise() {
+  for (int it = 0; it < 2; ++it) {
+    for (int tx = 0; tx < gx_; ++tx) {
+      TileFit& f = fits_[tx];
+      if (f.clipped) continue;
+      const int32_t* __restrict smp = &samples_[f.first];
+      const uint32_t* __restrict sq = &squares_[f.first];
+      const int clip_lo = static_cast<int>(std::ceil(f.centre - 3.0 * f.sd));
+      const int clip_hi = static_cast<int>(std::floor(f.centre + 3.0 * f.sd));
+      // No sample outside the clip range (most tiles): the sums are the tile's.
+      const bool all_in = f.lo >= clip_lo && f.hi <= clip_hi;
+      int64_t c1 = all_in ? f.s1 : 0;
+      uint64_t c2 = all_in ? f.s2 : 0;
+      int cnt = all_in ? f.n : 0;
+      // In chunks whose sums fit 32-bit lanes: |v| and the 16-bit halves of v^2 are < 2^16.
+      for (int k0 = 0; !all_in && k0 < f.n; k0 += kClipChunk) {
+        int32_t a1 = 0, ac = 0;
+        uint32_t a2_lo = 0, a2_hi = 0;
+        PT_UNROLL
+        for (int k = k0; k < std::min(f.n, k0 + kClipChunk); ++k) {
+          const int32_t v = smp[k];
+          const int32_t in = (v >= clip_lo) & (v <= clip_hi);
+          const uint32_t keep = 0u - static_cast<uint32_t>(in);
+          a1 += v & static_cast<int32_t>(keep);
+          a2_lo += sq[k] & keep & 0xffffu;
+          a2_hi += (sq[k] & keep) >> 16;
+          ac += in;
+        }
+        c1 += a1;
+        c2 += (static_cast<uint64_t>(a2_hi) << 16) + a2_lo;
+        cnt += ac;
+      }
+      if (cnt < 2) {
+        f.clipped = true;
+        continue;
+      }
+      f.centre = static_cast<double>(c1) / cnt;
+      f.sd = std::sqrt(std::max(0.0, static_cast<double>(c2) / cnt - f.centre * f.centre));
+    }
+  }
+}
+
+// Offset, noise (at least the floor) and threshold of every tile of tile row ty.
+PT_INLINE inline void Detector::store_tiles(int ty) {
+  const float floor_sigma = sampling_.floor_sigma;
+  for (int tx = 0; tx < gx_; ++tx) {
+    const TileFit& f = fits_[tx];
+    const float median = static_cast<float>(f.median);
+    const float sigma = std::max(static_cast<float>(f.sd), floor_sigma);
+    const std::size_t i = static_cast<std::size_t>(ty) * gx_ + tx;
+    tile_bg_[i] = median;
+    tile_sigma_[i] = sigma;
+    tile_thr_[i] = median + (params_.threshold_dn > 0
+                                 ? static_cast<float>(params_.threshold_dn) / scale8_ * 16.0f
+                                 : static_cast<float>(params_.threshold_sigma) * sigma);
+  }
+}
+
+// The threshold interpolated along x once per tile row, rounded down (label()
+// interpolates between tile rows); background and noise only where blobs are.
+PT_INLINE inline void Detector::interpolate_thresholds() {
   thr_q_.resize(static_cast<std::size_t>(gy_) * width_ + 8);  // padded as S and B
   const float* __restrict cw = col_w_.data();
   for (int ty = 0; ty < gy_; ++ty) {
@@ -578,6 +582,24 @@ PT_PIXEL_LOOPS void Detector::tile_statistics() {
       }
     }
   }
+}
+
+// Stage 3, the residual R = S - B per tile: a robust offset (median) and noise
+// (clipped standard deviation), hence the threshold; a tile row at a time.
+PT_PIXEL_LOOPS void Detector::tile_statistics() {
+  tile_bg_.assign(static_cast<std::size_t>(gx_) * gy_, 0);
+  tile_thr_.assign(tile_bg_.size(), 0);
+  tile_sigma_.assign(tile_bg_.size(), 0);
+  samples_.resize(sampling_.cap * gx_);
+  squares_.resize(sampling_.cap * gx_);
+  fits_.resize(static_cast<std::size_t>(gx_));
+  for (int ty = 0; ty < gy_; ++ty) {
+    sample_tiles(ty);
+    bisect_medians();
+    clip_noise();
+    store_tiles(ty);
+  }
+  interpolate_thresholds();
 }
 
 inline float Detector::along_x(const std::vector<float>& tiles, int ty, int x) const {
@@ -687,15 +709,15 @@ PT_PIXEL_LOOPS void Detector::label() {
   }
 }
 
-void Detector::detect(const ImageView& image, std::vector<Detection>* out, bool* truncated) {
-  if (!image.valid()) throw std::invalid_argument("detector: invalid image");
-  out->clear();
-  if (truncated) *truncated = false;
+// Per frame: the tile grid and its interpolation weights (when the frame size
+// changes), the working scale, whether the dark frame applies, how tiles are sampled.
+void Detector::prepare(const ImageView& image) {
+  const int t = params_.tile_px;
   if (image.width != width_ || image.height != height_) {
     width_ = image.width;
     height_ = image.height;
-    axis_weights(width_, params_.tile_px, &col_i0_, &col_i1_, &col_w_);
-    axis_weights(height_, params_.tile_px, &row_i0_, &row_i1_, &row_w_);
+    axis_weights(width_, t, &col_i0_, &col_i1_, &col_w_);
+    axis_weights(height_, t, &row_i0_, &row_i1_, &row_w_);
     col_span_.clear();
     for (int x = 0; x < width_; ++x) {
       if (x == 0 || col_i0_[x] != col_i0_[x - 1] || col_i1_[x] != col_i1_[x - 1]) {
@@ -709,14 +731,30 @@ void Detector::detect(const ImageView& image, std::vector<Detection>* out, bool*
   scale8_ = 255.0f / static_cast<float>(full_scale) * (image.bit_depth == 8 ? 1.0f / 16 : 16.0f);
   dark_on_ =
       !dark_.empty() && dark_w_ == width_ && dark_h_ == height_ && dark_bits_ == image.bit_depth;
-  filter(image);
-  tile_statistics();
-  label();
+  gx_ = (width_ + t - 1) / t;
+  gy_ = (height_ + t - 1) / t;
+  // Samples per tile: every other row, every 4th column (staggered by 2).
+  sampling_.cap = static_cast<std::size_t>((t + 1) / 2) * ((t + 3) / 4) + 1;
+  // With t a multiple of 4 every tile samples the same grid (even rows y,
+  // columns x = (y & 2) + 4 j), and when both staggers reach the same last
+  // column (width % 4 is 0 or 3) each grid column has a sample in every
+  // sampled row: a tile row's samples are stored column by column, so each
+  // tile's are contiguous where they are gathered (the statistics do not
+  // depend on the order of a tile's samples).
+  sampling_.on_grid = t % 4 == 0 && (width_ % 4 == 0 || width_ % 4 == 3);
+  sampling_.grid_columns = (width_ + 3) / 4;
+  sampling_.tile_columns = t / 4;
+  sampling_.floor_sigma = static_cast<float>(params_.noise_floor_dn) / scale8_ * 16.0f;
+}
 
-  std::vector<Blob> blobs(runs_.size());
+// Stage 5's moments: per component (at its root run), the sums of the
+// background-subtracted input over its pixels, its peak and the noise there.
+void Detector::measure_blobs(const ImageView& image) {
+  const uint32_t full_scale = std::max<uint32_t>(image.full_scale, 1);
+  blobs_.assign(runs_.size(), Blob{});
   for (int i = 0; i < static_cast<int>(runs_.size()); ++i) {
     const Run& run = runs_[i];
-    Blob& b = blobs[find(i)];
+    Blob& b = blobs_[find(i)];
     const int y = run.y;
     const float wy = row_w_[y];
     const int ta = row_i0_[y], tb = row_i1_[y];
@@ -750,7 +788,11 @@ void Detector::detect(const ImageView& image, std::vector<Detection>* out, bool*
       b.swxy += dv * dx * dy;
     }
   }
-  for (const Blob& b : blobs) {
+}
+
+// Stages 6-7: area, peak SNR and eccentricity filters; intensity-weighted centroid.
+void Detector::emit_detections(std::vector<Detection>* out) const {
+  for (const Blob& b : blobs_) {
     if (!b.used || b.sw <= 0) continue;
     if (b.area < params_.min_area_px || b.area > params_.max_area_px) continue;
     const double snr = b.peak / std::max(b.peak_sigma, 1e-6f);
@@ -774,20 +816,37 @@ void Detector::detect(const ImageView& image, std::vector<Detection>* out, bool*
     d.border = b.border;
     out->push_back(d);
   }
-  if (static_cast<int>(out->size()) > params_.max_dots) {
-    if (truncated) *truncated = true;
-    std::vector<std::size_t> order(out->size());
-    std::iota(order.begin(), order.end(), 0);
-    std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
-      return (*out)[a].intensity > (*out)[b].intensity;
-    });
-    order.resize(params_.max_dots);
-    std::sort(order.begin(), order.end());
-    std::vector<Detection> kept;
-    kept.reserve(order.size());
-    for (std::size_t i : order) kept.push_back((*out)[i]);
-    out->swap(kept);
-  }
+}
+
+// At most max_dots, the strongest by intensity, still in raster order.
+void Detector::keep_strongest(std::vector<Detection>* out, bool* truncated) const {
+  if (static_cast<int>(out->size()) <= params_.max_dots) return;
+  if (truncated) *truncated = true;
+  std::vector<std::size_t> order(out->size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+    return (*out)[a].intensity > (*out)[b].intensity;
+  });
+  order.resize(params_.max_dots);
+  std::sort(order.begin(), order.end());
+  std::vector<Detection> kept;
+  kept.reserve(order.size());
+  for (std::size_t i : order) kept.push_back((*out)[i]);
+  out->swap(kept);
+}
+
+void Detector::detect(const ImageView& image, std::vector<Detection>* out, bool* truncated) {
+  if (!image.valid()) throw std::invalid_argument("detector: invalid image");
+  out->clear();
+  if (truncated) *truncated = false;
+  prepare(image);
+  filter(image);                                           // steps 1-3: S and B
+  if (params_.background_smooth > 0) smooth_background();  // step 3: B smoothed
+  tile_statistics();                                       // step 3: offset, noise
+  label();                                                 // steps 4-5: mask, components
+  measure_blobs(image);                                    // step 5: moments
+  emit_detections(out);                                    // steps 6-7
+  keep_strongest(out, truncated);
 }
 
 }  // namespace pt::fw

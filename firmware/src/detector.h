@@ -5,30 +5,37 @@
 // Output: one Detection per dot, pixel coordinates with pixel centres at
 // integers, in raster order of the dots' first rows.
 //
-// Stages (all written here; OpenCV serves as the reference in tests/bench):
-//  1. dark-frame subtraction (optional);
+// Stages (all written here; OpenCV serves as the reference in tests/bench),
+// in the order detect() runs them, with the function of each:
+//  1. dark-frame subtraction (optional; filter(), load_row());
 //  2. detection image S: a 3x3 binomial (sigma 0.7 px, close to the matched
-//     filter for the simulator's 0.6 px PSF) or 3x3 / 5x5 box mean;
+//     filter for the simulator's 0.6 px PSF) or 3x3 / 5x5 box mean (filter(),
+//     sum_row() into a ring of rows, smooth_row());
 //  3. contrast normalisation: background B = grey opening of S with a
 //     (2 background_radius + 1)^2 square (removes everything dot-sized, keeps
 //     surface edges and shading), then box-smoothed (background_smooth) so
-//     its own noise does not add to the residual; on a coarse grid of tiles (tile_px) the
-//     residual R = S - B gets a robust offset (median) and noise (3-sigma
-//     clipped standard deviation), bilinearly interpolated between tile
-//     centres. This replaces the paper's CLAHE (clip 5, 40x40 tiles):
+//     its own noise does not add to the residual (open_row(), smooth_background());
+//     on a coarse grid of tiles (tile_px) the residual R = S - B gets a robust
+//     offset (median) and noise (3-sigma clipped standard deviation), bilinearly
+//     interpolated between tile centres. This replaces the paper's CLAHE (clip 5, 40x40 tiles):
 //     thresholding in units of local noise is what CLAHE approximated, and
-//     the opening follows the table edge where tiles cannot;
-//  4. threshold: R > offset + threshold_sigma * local noise;
+//     the opening follows the table edge where tiles cannot (tile_statistics():
+//     sample_tiles(), bisect_medians(), clip_noise(), store_tiles(),
+//     interpolate_thresholds());
+//  4. threshold: R > offset + threshold_sigma * local noise (label());
 //  5. connected components (8-connected, run-length union-find) with
-//     intensity moments of the background-subtracted input;
+//     intensity moments of the background-subtracted input (label(), measure_blobs());
 //  6. filters: area, eccentricity (from second moments), peak SNR;
-//  7. intensity-weighted sub-pixel centroid.
+//  7. intensity-weighted sub-pixel centroid (emit_detections()); then at most
+//     max_dots, the strongest (keep_strongest()).
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <vector>
 
 #include "image.h"
+#include "row_ring.h"
 
 namespace pt::fw {
 
@@ -74,22 +81,56 @@ class Detector {
   void detect(const ImageView& image, std::vector<Detection>* out, bool* truncated = nullptr);
 
  private:
+  // Stages of detect(), in order (numbers as in the list above).
+  void prepare(const ImageView& image);        // frame size, tile weights, scales, dark frame
+  void filter(const ImageView& image);         // 1-3: S and its opening B, one sweep down
+  void smooth_background();                    // 3: B = its box mean (background_smooth)
+  void tile_statistics();                      // 3: offset, noise, threshold per tile
+  void label();                                // 4-5: threshold mask, runs, union-find
+  void measure_blobs(const ImageView& image);  // 5: intensity moments per component
+  void emit_detections(std::vector<Detection>* out) const;  // 6-7: filters, centroids
+  void keep_strongest(std::vector<Detection>* out, bool* truncated) const;
+
+  // Rows of filter(), each a few rows behind the one it reads (inlined into the
+  // stages' pixel loops, so they are built for each of their targets).
+  inline void load_row(const ImageView& image, int y);    // row_u12_ = input row y
+  inline void sum_row(const ImageView& image, int y);     // horizontal sums of row y
+  inline void smooth_row(const ImageView& image, int y);  // S row y
+  template <typename Extremum>
+  inline void open_row(int y, const Extremum& ext);  // opened_ row y (B before its columns)
+  // Steps of tile_statistics() over one tile row.
+  inline void sample_tiles(int ty);      // samples, their moments and the median's bracket
+  inline void bisect_medians();          // median of every tile of the row
+  inline void clip_noise();              // 3-sigma clipped standard deviation, twice
+  inline void store_tiles(int ty);       // tile_bg_, tile_sigma_, tile_thr_
+  inline void interpolate_thresholds();  // thr_q_ from tile_thr_
+  // Working value of input pixel (x, y) whose raw value is `raw`: u12, minus
+  // dark (+ pedestal) when dark_on_.
+  int u12_at(uint32_t raw, int bit_depth, int x, int y) const;
+  // Value of tile row ty at column x, interpolated between tile centres.
+  float along_x(const std::vector<float>& tiles, int ty, int x) const;
+  int find(int i);
+
   struct Run {
     int y, x0, x1;  // inclusive
     int parent;
   };
-  // Fills S (smooth_) and B (back_) from the input, minus the dark frame when dark_on_.
-  void filter(const ImageView& image);
-  // Replaces B by its box mean of side 2 background_smooth + 1.
-  void smooth_background();
-  // Working value of input pixel (x, y) whose raw value is `raw`: u12, minus
-  // dark (+ pedestal) when dark_on_.
-  int u12_at(uint32_t raw, int bit_depth, int x, int y) const;
-  void tile_statistics();
-  // Value of tile row ty at column x, interpolated between tile centres.
-  float along_x(const std::vector<float>& tiles, int ty, int x) const;
-  void label();
-  int find(int i);
+  // Sums over one connected component (moments of pixel - background > 0).
+  struct Blob {
+    double sw = 0, swx = 0, swy = 0, swxx = 0, swyy = 0, swxy = 0;
+    int area = 0;
+    int first_y = 0, first_x = 0;
+    float peak = 0, peak_sigma = 1;
+    bool saturated = false, border = false, used = false;
+  };
+  // How tile_statistics() samples a tile (fixed per frame size and tile_px).
+  struct TileSampling {
+    std::size_t cap = 0;    // most samples of one tile
+    bool on_grid = false;   // every tile samples the same column grid
+    int grid_columns = 0;   // columns of that grid over the frame
+    int tile_columns = 0;   // grid columns per tile
+    float floor_sigma = 0;  // noise floor, S units
+  };
 
   DetectorParams params_;
   int width_ = 0, height_ = 0;
@@ -101,17 +142,19 @@ class Detector {
   int dark_bits_ = 0;
   bool dark_on_ = false;                         // the dark frame fits this frame
   std::vector<uint16_t> row_u12_;                // one input row (minus dark + pedestal), u12
-  std::vector<uint16_t> hsum_;                   // ring of horizontal-sum rows of the smoothing
+  RowRing<uint16_t> sums_;                       // horizontal-sum rows of the smoothing
+  int summed_rows_ = 0;                          // first input row not yet in sums_
   std::vector<uint16_t> smooth_;                 // detection image S, u12 / 16
   std::vector<uint16_t> back_;                   // opening of S, u12 / 16
   std::vector<uint16_t> ext_a_, ext_b_, ext_c_;  // padded rows of the opening's row pass
-  std::vector<uint16_t> opened_;                 // ring of 2R + 1 rows, eroded and row-dilated
+  RowRing<uint16_t> opened_;                     // 2R + 1 rows, eroded and row-dilated
   std::vector<uint16_t> tmp_;                    // background_smooth scratch (whole image)
   std::vector<uint32_t> box_;                    // its running sums (one padded row)
   std::vector<uint8_t> mask_;  // one row of the threshold mask, 32 zero bytes of padding
   std::vector<int> words_;     // first pixels of its 8-pixel words that have set pixels
   // Tile grid: per-tile background offset, threshold and noise, interpolation weights.
   int gx_ = 0, gy_ = 0;
+  TileSampling sampling_;
   std::vector<float> tile_bg_, tile_thr_, tile_sigma_;
   std::vector<int> col_i0_, col_i1_;
   std::vector<float> col_w_;
@@ -139,6 +182,7 @@ class Detector {
   std::vector<uint32_t> squares_;  // their squares
   std::vector<TileFit> fits_;      // per tile of that row
   std::vector<Run> runs_;
+  std::vector<Blob> blobs_;  // per run; used at the root run of each component
 };
 
 }  // namespace pt::fw
