@@ -5,6 +5,7 @@ find_package(pybind11 CONFIG REQUIRED)
 pybind11_add_module(_core
   src/module.cpp
   src/bind_pattern.cpp
+  src/bind_camera.cpp
   src/bind_pose.cpp
   src/bind_wire.cpp
 )

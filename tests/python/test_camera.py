@@ -1,7 +1,9 @@
-"""camera.json semantics and projection with OpenCV's lens models."""
+"""camera.json semantics (the SDK's one definition, shared vectors with the C++ camera
+model) and projection with OpenCV's lens models."""
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -87,27 +89,61 @@ def test_short_dist_is_zero_padded():
     np.testing.assert_array_equal(cam.dist_full, [-0.1, 0, 0, 0, 0])
 
 
+VECTORS = sorted((Path(__file__).resolve().parents[1] / "vectors" / "camera").glob("*.json"))
+
+
+def test_camera_vectors_are_there():
+    verdicts = [json.loads(p.read_text())["verdict"] for p in VECTORS]
+    assert verdicts.count("ok") >= 4 and verdicts.count("error") >= 15
+
+
+@pytest.mark.parametrize("vector", VECTORS, ids=[p.stem for p in VECTORS])
+def test_camera_json_vectors(tmp_path, vector):
+    # The same vectors as the C++ camera model's test (tests/cpp/core/test_camera_model.cpp).
+    v = json.loads(vector.read_text())
+    p = tmp_path / "camera.json"
+    p.write_text(v["text"])
+    if v["verdict"] == "error":
+        with pytest.raises(CameraError) as e:
+            Camera.load(p)
+        assert str(p) in str(e.value) and v["error"] in str(e.value)
+        return
+    cam = Camera.load(p)
+    assert cam == Camera.from_dict(json.loads(v["text"]))
+    assert cam.max_radius == pytest.approx(v["max_radius"], rel=1e-9)
+    px = cam.project(np.array(v["points"]))
+    for got, want in zip(px, v["pixels"]):
+        if want is None:
+            assert np.isnan(got).all()
+        else:
+            np.testing.assert_allclose(got, want, atol=1e-7)
+
+
 @pytest.mark.parametrize(
-    "change,needle",
+    "args,needle",
     [
-        ({"model": "kannala"}, "'model'"),
-        ({"dist": [0, 0, 0, 0, 0, 0]}, "at most 5"),
-        ({"width": 0}, "'width'"),
-        ({"height": 360.5}, "'height'"),
-        ({"fx": -1}, "focal lengths"),
-        ({"cy": "x"}, "'cy'"),
-        ({"dist": [float("nan")]}, "finite"),
-        ({"model": "fisheye", "dist": [0, 0, 0, 0, 0]}, "at most 4"),
+        ((640, 360, math.nan, 500.0, 320, 180), "'fx' must be finite"),
+        ((640, 360, 500.0, 500.0, 320, 180, "pinhole", (math.inf,)), "'dist' must be finite"),
+        ((True, 360, 500.0, 500.0, 320, 180), "'width' must be an integer"),
+        ((640, np.int64(0), 500.0, 500.0, 320, 180), "'height' must be an integer"),
+        ((640, 360, 500.0, 500.0, 320, 180, "pinhole", object()), "not a JSON value"),
     ],
 )
-def test_invalid_camera_json_names_file_and_problem(tmp_path, change, needle):
-    obj = PINHOLE.to_dict()
-    obj.update(change)
-    p = tmp_path / "camera.json"
-    p.write_text(json.dumps(obj))
-    with pytest.raises(CameraError) as e:
-        Camera.load(p)
-    assert str(p) in str(e.value) and needle in str(e.value)
+def test_cameras_built_in_python_follow_the_same_rules(args, needle):
+    with pytest.raises(CameraError, match=needle):
+        Camera(*args)
+
+
+def test_numpy_values_are_taken_and_normalised():
+    cam = Camera(np.int32(640), 360, np.float32(500), 500.0, 320, 180, "pinhole", np.zeros(2))
+    assert type(cam.width) is int and type(cam.fx) is float and cam.dist == (0.0, 0.0)
+
+
+def test_changed_fields_are_checked_again():
+    cam = Camera(640, 360, 300.0, 300.0, 320, 180, "pinhole", ())
+    assert cam.max_radius == 10.0
+    cam.dist = (-0.5,)
+    assert cam.max_radius == pytest.approx(math.sqrt(2 / 3))
 
 
 def test_missing_keys_and_bad_json(tmp_path):

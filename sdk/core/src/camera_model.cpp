@@ -18,9 +18,10 @@ constexpr double kMaxFisheyeTheta = M_PI / 2;
 constexpr double kUnprojectTolerancePx = 1e-3;
 constexpr double kMaxPinholeRadius = 10.0;
 
-double finite_positive(double v, const char* name, const std::string& origin) {
+double finite_positive(double v, const char* name) {
   if (!std::isfinite(v) || v <= 0) {
-    throw CameraModelError(origin + ": " + name + " must be a positive finite number");
+    throw CameraModelError(std::string("focal lengths must be positive finite numbers, got '") +
+                           name + "' = " + std::to_string(v));
   }
   return v;
 }
@@ -37,23 +38,24 @@ CameraModel::CameraModel(int width, int height, double fx, double fy, double cx,
       cy_(cy),
       model_(model),
       dist_(std::move(dist)) {
-  const std::string origin = "camera model";
-  if (width <= 0 || height <= 0 || width > 65535 || height > 65535) {
-    throw CameraModelError(origin + ": width and height must be in 1..65535");
+  if (width <= 0 || height <= 0 || width > kMaxImageSide || height > kMaxImageSide) {
+    throw CameraModelError("'width' and 'height' must be in 1.." + std::to_string(kMaxImageSide) +
+                           ", got " + std::to_string(width) + "x" + std::to_string(height));
   }
-  finite_positive(fx, "fx", origin);
-  finite_positive(fy, "fy", origin);
+  finite_positive(fx, "fx");
+  finite_positive(fy, "fy");
   if (!std::isfinite(cx) || !std::isfinite(cy)) {
-    throw CameraModelError(origin + ": cx and cy must be finite");
+    throw CameraModelError("'cx' and 'cy' must be finite numbers");
   }
   for (double k : dist_) {
-    if (!std::isfinite(k)) throw CameraModelError(origin + ": dist has a non-finite coefficient");
+    if (!std::isfinite(k)) throw CameraModelError("'dist' entries must be finite numbers");
   }
   const std::size_t max_n = model == LensModel::kPinhole ? 5 : 4;
   if (dist_.size() > max_n) {
-    throw CameraModelError(origin + ": " + (model == LensModel::kPinhole ? "pinhole" : "fisheye") +
-                           " dist takes at most " + std::to_string(max_n) + " coefficients (got " +
-                           std::to_string(dist_.size()) + ")");
+    throw CameraModelError(std::string("'dist' for model \"") +
+                           (model == LensModel::kPinhole ? "pinhole" : "fisheye") +
+                           "\" takes at most " + std::to_string(max_n) + " coefficients, got " +
+                           std::to_string(dist_.size()));
   }
   for (std::size_t i = 0; i < dist_.size(); ++i) k_[i] = dist_[i];
   max_radius_ = compute_max_radius();
@@ -74,57 +76,52 @@ CameraModel CameraModel::from_json_text(const std::string& text, const std::stri
   } catch (const json::exception& e) {
     throw CameraModelError(origin + ": not valid JSON (" + e.what() + ")");
   }
-  if (!j.is_object()) throw CameraModelError(origin + ": top level is not an object");
+  auto bad = [&](const std::string& what) { return CameraModelError(origin + ": " + what); };
+  if (!j.is_object()) {
+    throw bad(std::string("expected a JSON object, got ") + j.type_name());
+  }
+  std::string missing;
+  for (const char* key : kCameraJsonKeys) {
+    if (!j.contains(key)) missing += (missing.empty() ? "" : ", ") + std::string(key);
+  }
+  if (!missing.empty()) throw bad("missing key(s) " + missing);
+  // Booleans are not numbers here (nlohmann keeps them apart as JSON does).
+  auto got = [&](const char* key) { return ", got " + j.at(key).dump(); };
+  auto size = [&](const char* key) {
+    const json& v = j.at(key);
+    if (!v.is_number_integer() || v.get<long long>() < 1 || v.get<long long>() > kMaxImageSide) {
+      throw bad(std::string("'") + key + "' must be an integer in 1.." +
+                std::to_string(kMaxImageSide) + got(key));
+    }
+    return static_cast<int>(v.get<long long>());
+  };
   auto number = [&](const char* key) {
-    auto it = j.find(key);
-    if (it == j.end() || !it->is_number()) {
-      throw CameraModelError(origin + ": missing or non-numeric \"" + key + "\"");
-    }
-    return it->get<double>();
+    const json& v = j.at(key);
+    if (!v.is_number()) throw bad(std::string("'") + key + "' must be a number" + got(key));
+    return v.get<double>();
   };
-  auto integer = [&](const char* key) {
-    auto it = j.find(key);
-    if (it == j.end() || !it->is_number_integer()) {
-      throw CameraModelError(origin + ": missing or non-integer \"" + key + "\"");
-    }
-    return it->get<long long>();
-  };
-  const long long w = integer("width");
-  const long long h = integer("height");
-  if (w <= 0 || h <= 0 || w > 65535 || h > 65535) {
-    throw CameraModelError(origin + ": width and height must be in 1..65535");
-  }
+  const int width = size("width"), height = size("height");
+  const double fx = number("fx"), fy = number("fy"), cx = number("cx"), cy = number("cy");
+  const json& m = j.at("model");
   LensModel model = LensModel::kPinhole;
-  {
-    auto it = j.find("model");
-    if (it == j.end() || !it->is_string()) {
-      throw CameraModelError(origin + ": missing or non-string \"model\"");
-    }
-    const std::string m = it->get<std::string>();
-    if (m == "pinhole") {
-      model = LensModel::kPinhole;
-    } else if (m == "fisheye") {
-      model = LensModel::kFisheye;
-    } else {
-      throw CameraModelError(origin + ": unknown model \"" + m + "\" (pinhole or fisheye)");
-    }
+  if (m == "pinhole") {
+    model = LensModel::kPinhole;
+  } else if (m == "fisheye") {
+    model = LensModel::kFisheye;
+  } else {
+    throw bad("'model' must be \"pinhole\" or \"fisheye\"" + got("model"));
   }
+  const json& d = j.at("dist");
+  if (!d.is_array()) throw bad("'dist' must be an array of numbers" + got("dist"));
   std::vector<double> dist;
-  {
-    auto it = j.find("dist");
-    if (it == j.end() || !it->is_array()) {
-      throw CameraModelError(origin + ": missing \"dist\" array");
-    }
-    for (const auto& v : *it) {
-      if (!v.is_number()) throw CameraModelError(origin + ": \"dist\" has a non-number");
-      dist.push_back(v.get<double>());
-    }
+  for (const auto& v : d) {
+    if (!v.is_number()) throw bad("'dist' entries must be numbers, got " + v.dump());
+    dist.push_back(v.get<double>());
   }
   try {
-    return CameraModel(static_cast<int>(w), static_cast<int>(h), number("fx"), number("fy"),
-                       number("cx"), number("cy"), model, std::move(dist));
+    return CameraModel(width, height, fx, fy, cx, cy, model, std::move(dist));
   } catch (const CameraModelError& e) {
-    throw CameraModelError(origin + ": " + e.what());
+    throw bad(e.what());
   }
 }
 

@@ -3,10 +3,12 @@
 camera.json
 -----------
 One JSON object, the intrinsics of the module's IR camera for the frames stored
-beside it (the firmware's C++ camera model reads the same file with the same
-meaning)::
+beside it. The format and its checks have one definition, the SDK's C++ camera
+model (sdk/core/include/patterntrack/camera_model.h), which the firmware uses and
+this module calls through the binding; tests/vectors/camera/ pins the verdicts of
+both::
 
-    {"width": 640, "height": 360,          # image size in pixels, integers > 0
+    {"width": 640, "height": 360,          # image size in pixels, integers in 1..65535
      "fx": 500.0, "fy": 500.0,             # focal lengths in pixels, > 0
      "cx": 319.5, "cy": 179.5,             # principal point in pixels
      "model": "pinhole" | "fisheye",
@@ -44,8 +46,9 @@ Unprojection inverts the model iteratively (cv::undistortPoints with tight
 criteria) and returns NaN for pixels whose inverse does not reproject within
 1e-3 px (outside the model's valid field).
 
-Unknown keys in camera.json are ignored (they are kept in ``extra`` and written
-back by ``save``).
+Every key above is required and numbers must be finite (JSON has no NaN or
+infinity). Unknown keys in camera.json are ignored (they are kept in ``extra`` and
+written back by ``save``).
 """
 
 from __future__ import annotations
@@ -70,20 +73,47 @@ class CameraError(ValueError):
     """Malformed camera intrinsics; the message names the source and the problem."""
 
 
-def _max_radius(model: str, dist: np.ndarray) -> float:
-    """First radius where the radial mapping stops increasing (see module docstring)."""
-    if model == "pinhole":
-        k1, k2, _, _, k3 = dist
-        # d/dr [r (1 + k1 r^2 + k2 r^4 + k3 r^6)] as a polynomial in s = r^2
-        coeffs = [7 * k3, 5 * k2, 3 * k1, 1.0]
-        cap = 10.0
-    else:
-        k1, k2, k3, k4 = dist
-        coeffs = [9 * k4, 7 * k3, 5 * k2, 3 * k1, 1.0]
-        cap = math.pi / 2
-    roots = np.roots(np.trim_zeros(np.asarray(coeffs, dtype=float), "f"))
-    s = [r.real for r in roots if abs(r.imag) < 1e-12 and r.real > 0]
-    return min([cap] + [math.sqrt(v) for v in s])
+def _plain(v):
+    """JSON form of numpy values (json.dumps calls this for what it cannot encode)."""
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(f"not a JSON value: {v!r}")
+
+
+def _parse_text(text: str, source: str) -> dict:
+    """Validate camera.json text with the SDK's parser (the one definition of the
+    format): its fields, normalised (ints, floats, dist as a list), and max_radius.
+    Raises CameraError naming `source`."""
+    from . import _core
+
+    try:
+        return _core.parse_camera_json(text, source)
+    except ValueError as e:
+        raise CameraError(str(e)) from None
+
+
+def _parse(obj, source: str) -> dict:
+    """As _parse_text, for camera.json values already in Python (a dict)."""
+    try:
+        text = json.dumps(obj, default=_plain, allow_nan=False)
+    except TypeError as e:
+        raise CameraError(f"{source}: {e}") from None
+    except ValueError:  # NaN or infinity, which JSON cannot hold
+        bad = [k for k in _KEYS if not _all_finite(obj.get(k) if isinstance(obj, dict) else None)]
+        raise CameraError(
+            f"{source}: {', '.join(repr(k) for k in bad) or 'a value'} must be finite"
+        ) from None
+    return _parse_text(text, source)
+
+
+def _all_finite(v) -> bool:
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return all(_all_finite(x) for x in v)
+    if isinstance(v, (float, np.floating)):
+        return math.isfinite(float(v))
+    return True
 
 
 @dataclass
@@ -105,56 +135,33 @@ class Camera:
 
     # ------------------------------------------------------------------ validation
     def validate(self, source: str = "camera") -> None:
-        """Raise CameraError naming `source` if any field is malformed."""
-
-        def bad(msg: str) -> CameraError:
-            return CameraError(f"{source}: {msg}")
-
-        for k in ("width", "height"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
-                raise bad(f"'{k}' must be a positive integer, got {v!r}")
-        for k in ("fx", "fy", "cx", "cy"):
-            v = getattr(self, k)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.number)):
-                raise bad(f"'{k}' must be a number, got {v!r}")
-            if not math.isfinite(float(v)):
-                raise bad(f"'{k}' must be finite, got {v!r}")
-        if self.fx <= 0 or self.fy <= 0:
-            raise bad(f"focal lengths must be > 0, got fx={self.fx}, fy={self.fy}")
-        if self.model not in MODELS:
-            raise bad(f"'model' must be one of {sorted(MODELS)}, got {self.model!r}")
-        d = self.dist
-        if not isinstance(d, (list, tuple, np.ndarray)):
-            raise bad(f"'dist' must be a list of numbers, got {d!r}")
-        if len(d) > MODELS[self.model]:
-            raise bad(
-                f"'dist' for model {self.model!r} takes at most {MODELS[self.model]} "
-                f"coefficients, got {len(d)}"
-            )
-        for v in d:
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.number)):
-                raise bad(f"'dist' entries must be numbers, got {v!r}")
-            if not math.isfinite(float(v)):
-                raise bad(f"'dist' entries must be finite, got {v!r}")
-        self.width, self.height = int(self.width), int(self.height)
-        self.fx, self.fy, self.cx, self.cy = map(float, (self.fx, self.fy, self.cx, self.cy))
-        self.dist = tuple(float(v) for v in d)
+        """Raise CameraError naming `source` if any field is malformed (the SDK's
+        camera.json rules); normalises the fields' types."""
+        fields = {k: getattr(self, k) for k in _KEYS}
+        if isinstance(fields["dist"], tuple):
+            fields["dist"] = list(fields["dist"])
+        parsed = _parse(fields, source)
+        self.width, self.height = parsed["width"], parsed["height"]
+        self.fx, self.fy, self.cx, self.cy = (parsed[k] for k in ("fx", "fy", "cx", "cy"))
+        self.dist = tuple(parsed["dist"])
+        self._max_radius = parsed["max_radius"]
+        self._radius_of = (self.model, self.dist)  # what _max_radius was computed for
 
     # ------------------------------------------------------------------ io
     @classmethod
     def from_dict(cls, obj, source: str = "camera") -> Camera:
-        if not isinstance(obj, dict):
-            raise CameraError(f"{source}: expected a JSON object, got {type(obj).__name__}")
-        missing = [k for k in _KEYS if k not in obj]
-        if missing:
-            raise CameraError(f"{source}: missing key(s) {', '.join(missing)}")
-        extra = {k: v for k, v in obj.items() if k not in _KEYS}
+        """A camera from camera.json's values; CameraError naming `source` if malformed."""
+        return cls._from_parsed(_parse(obj, source), obj)
+
+    @classmethod
+    def _from_parsed(cls, parsed: dict, obj: dict) -> Camera:
         cam = cls.__new__(cls)
-        cam.width, cam.height = obj["width"], obj["height"]
-        cam.fx, cam.fy, cam.cx, cam.cy = obj["fx"], obj["fy"], obj["cx"], obj["cy"]
-        cam.model, cam.dist, cam.extra = obj["model"], obj["dist"], extra
-        cam.validate(source)
+        cam.width, cam.height = parsed["width"], parsed["height"]
+        cam.fx, cam.fy, cam.cx, cam.cy = (parsed[k] for k in ("fx", "fy", "cx", "cy"))
+        cam.model, cam.dist = parsed["model"], tuple(parsed["dist"])
+        cam.extra = {k: v for k, v in obj.items() if k not in _KEYS}
+        cam._max_radius = parsed["max_radius"]
+        cam._radius_of = (cam.model, cam.dist)
         return cam
 
     def to_dict(self) -> dict:
@@ -179,11 +186,8 @@ class Camera:
             text = path.read_text()
         except OSError as e:
             raise CameraError(f"{path}: cannot read: {e.strerror or e}") from None
-        try:
-            obj = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise CameraError(f"{path}: not valid JSON ({e.msg} at line {e.lineno})") from None
-        return cls.from_dict(obj, str(path))
+        parsed = _parse_text(text, str(path))  # the firmware's verdict on this very text
+        return cls._from_parsed(parsed, json.loads(text))
 
     def save(self, path) -> None:
         Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
@@ -202,8 +206,12 @@ class Camera:
 
     @property
     def max_radius(self) -> float:
-        """Largest normalised radius (pinhole: r, fisheye: theta) that projects."""
-        return _max_radius(self.model, self.dist_full)
+        """Largest normalised radius (pinhole: r, fisheye: theta) that projects: where
+        the radial mapping stops increasing (see the module docstring), computed by
+        the SDK's camera model."""
+        if getattr(self, "_radius_of", None) != (self.model, tuple(self.dist)):
+            self.validate()  # fields changed since they were checked
+        return self._max_radius
 
     # ------------------------------------------------------------------ projection
     def project(self, points) -> np.ndarray:

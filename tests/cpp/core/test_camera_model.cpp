@@ -1,7 +1,11 @@
 // Camera model against OpenCV's own projection and undistortion (the reference
-// the Python side uses), plus camera.json validation.
+// the Python side uses), plus camera.json validation against the shared vectors.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
 #include <opencv2/calib3d.hpp>
 #include <random>
 
@@ -102,30 +106,62 @@ TEST(CameraModel, ValidFieldStopsWhereDistortionFolds) {
   EXPECT_FALSE(cam.undistort({319.5 + 500 * 0.9, 179.5}, &xy));
 }
 
-TEST(CameraModel, JsonRoundTripAndErrors) {
+TEST(CameraModel, JsonRoundTrip) {
   const CameraModel cam(640, 360, 500, 501, 319.5, 179.5, LensModel::kFisheye, {0.1, 0, 0, 0});
   const CameraModel back = CameraModel::from_json_text(cam.to_json_text(), "test");
   EXPECT_EQ(back.width(), 640);
   EXPECT_EQ(back.model(), LensModel::kFisheye);
   EXPECT_EQ(back.dist(), cam.dist());
-  const char* bad[] = {
-      "not json",
-      R"({"width": 640, "height": 360, "fx": 500, "fy": 500, "cx": 1, "cy": 1, "model": "pinhole"})",
-      R"({"width": 0, "height": 360, "fx": 500, "fy": 500, "cx": 1, "cy": 1, "model": "pinhole", "dist": []})",
-      R"({"width": 640, "height": 360, "fx": -5, "fy": 500, "cx": 1, "cy": 1, "model": "pinhole", "dist": []})",
-      R"({"width": 640, "height": 360, "fx": 500, "fy": 500, "cx": 1, "cy": 1, "model": "orthographic", "dist": []})",
-      R"({"width": 640, "height": 360, "fx": 500, "fy": 500, "cx": 1, "cy": 1, "model": "fisheye", "dist": [1, 2, 3, 4, 5]})",
-      R"({"width": 640, "height": 360, "fx": 500, "fy": 500, "cx": 1, "cy": 1, "model": "pinhole", "dist": [0, "x"]})",
-  };
-  for (const char* text : bad) {
-    EXPECT_THROW(CameraModel::from_json_text(text, "bad.json"), pt::CameraModelError) << text;
+}
+
+// tests/vectors/camera: the verdicts and projections patterntrack.camera is held to
+// as well (tests/python/test_camera.py).
+TEST(CameraModel, CameraJsonVectors) {
+  namespace fs = std::filesystem;
+  std::vector<fs::path> files;
+  for (const auto& e : fs::directory_iterator(fs::path(PT_TEST_VECTORS_DIR) / "camera")) {
+    if (e.path().extension() == ".json") files.push_back(e.path());
   }
-  try {
-    CameraModel::from_json_text(bad[1], "cam.json");
-  } catch (const pt::CameraModelError& e) {
-    EXPECT_NE(std::string(e.what()).find("cam.json"), std::string::npos);
-    EXPECT_NE(std::string(e.what()).find("dist"), std::string::npos);
+  std::sort(files.begin(), files.end());
+  int ok = 0, errors = 0;
+  for (const fs::path& file : files) {
+    SCOPED_TRACE(file.filename().string());
+    std::ifstream in(file);
+    const nlohmann::json v = nlohmann::json::parse(in);
+    const std::string text = v.at("text"), origin = file.filename().string();
+    if (v.at("verdict") == "error") {
+      ++errors;
+      try {
+        CameraModel::from_json_text(text, origin);
+        ADD_FAILURE() << "accepted";
+      } catch (const pt::CameraModelError& e) {
+        const std::string what = e.what();
+        EXPECT_NE(what.find(origin), std::string::npos) << what;
+        EXPECT_NE(what.find(v.at("error").get<std::string>()), std::string::npos) << what;
+      }
+      continue;
+    }
+    ++ok;
+    const CameraModel cam = CameraModel::from_json_text(text, origin);
+    EXPECT_NEAR(cam.max_radius(), v.at("max_radius").get<double>(), 1e-9);
+    const auto& points = v.at("points");
+    const auto& pixels = v.at("pixels");
+    ASSERT_EQ(points.size(), pixels.size());
+    for (std::size_t i = 0; i < points.size(); ++i) {
+      const Eigen::Vector3d p(points[i][0], points[i][1], points[i][2]);
+      Eigen::Vector2d px;
+      const bool projects = cam.project(p, &px);
+      if (pixels[i].is_null()) {
+        EXPECT_FALSE(projects) << "point " << i;
+        continue;
+      }
+      ASSERT_TRUE(projects) << "point " << i;
+      EXPECT_NEAR(px.x(), pixels[i][0].get<double>(), 1e-7) << "point " << i;
+      EXPECT_NEAR(px.y(), pixels[i][1].get<double>(), 1e-7) << "point " << i;
+    }
   }
+  EXPECT_GE(ok, 4);
+  EXPECT_GE(errors, 15);
 }
 
 }  // namespace

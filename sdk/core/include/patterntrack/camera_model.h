@@ -17,9 +17,16 @@
 // centres at integers: (0, 0) is the centre of the top-left pixel, as in OpenCV.
 // "Normalised" coordinates are (X/Z, Y/Z) of the undistorted pinhole image.
 //
-// Loaded from camera.json of a capture folder (docs/design.md):
-//   {"width","height","fx","fy","cx","cy","model": "pinhole"|"fisheye", "dist": [...]}
-// Any problem throws CameraModelError naming the origin.
+// camera.json (the capture folder's intrinsics, docs/design.md) is defined here
+// and only here; patterntrack/camera.py reads it through this parser (binding
+// patterntrack._core.parse_camera_json), and tests/vectors/camera/ pins the
+// verdicts of both:
+//   {"width", "height": integers in 1..65535, "fx", "fy": numbers > 0,
+//    "cx", "cy": numbers, "model": "pinhole" | "fisheye",
+//    "dist": array of at most 5 (pinhole) or 4 (fisheye) numbers}
+// All keys are required, other keys are ignored, numbers must be finite (JSON
+// has no NaN or infinity). Any problem throws CameraModelError naming the
+// origin, the key and what it must be.
 #pragma once
 
 #include <Eigen/Core>
@@ -35,6 +42,11 @@ class CameraModelError : public std::runtime_error {
 };
 
 enum class LensModel { kPinhole, kFisheye };
+
+// The keys camera.json must have, and the largest image side it may state.
+inline constexpr const char* kCameraJsonKeys[] = {"width", "height", "fx",    "fy",
+                                                  "cx",    "cy",     "model", "dist"};
+inline constexpr int kMaxImageSide = 65535;
 
 class CameraModel {
  public:
