@@ -98,6 +98,18 @@ class Link:
         raise NotImplementedError
 
     # -- public ---------------------------------------------------------------------------
+    def read_units(self, timeout: float) -> list[tuple[bytes, Any, int]]:
+        """Raw message units (bytes, source, host_rx_ns) that arrive within `timeout` s,
+        not yet decoded: for a reader thread that only takes them off the link and
+        leaves decoding to accept() on the consumer's thread."""
+        if self._closed:
+            raise LinkClosed("link is closed")
+        return self._read_units(timeout)
+
+    def accept(self, data: bytes, source: Any, rx_ns: int) -> Received | None:
+        """Decode one unit from read_units (None: not a message, or filtered out)."""
+        return self._accept(data, source, rx_ns)
+
     def recv(self, timeout: float = 1.0) -> Received | None:
         """Next accepted message, or None after `timeout` seconds."""
         if self._closed:

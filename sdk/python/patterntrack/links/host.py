@@ -7,9 +7,9 @@ modules whose pairing key it has, and the module's acks and status. ``poll`` han
 out the dot frames; ``host_time_ns`` maps a module timestamp onto the host clock.
 
 With ``receive_thread=True`` a thread of its own takes messages off the link as they
-arrive (stamped then by the link): while the host is busy tracking (the tracker
-releases the GIL) the socket's buffer does not fill, and time sync answers are
-stamped when they came, not when the host got round to them.
+arrive (stamped then by the link) and leaves decoding to ``poll``: while the host is
+busy tracking (the tracker releases the GIL) the socket's buffer does not fill, and
+time sync answers are stamped when they came, not when the host got round to them.
 """
 
 from __future__ import annotations
@@ -55,7 +55,7 @@ class ModuleHost:
         self.acks: list[tuple[int, object]] = []  # (module id, wire.Ack) in arrival order
         self.status: dict[int, object] = {}  # module id -> its last wire.Status
         self._last_sync: dict[int, float] = {}
-        self._received: queue.SimpleQueue[Received] | None = None
+        self._received: queue.SimpleQueue[tuple] | None = None  # units from read_units
         self._receiving = False
         self.receiver: threading.Thread | None = None
         if receive_thread:
@@ -126,17 +126,18 @@ class ModuleHost:
                 yield r
         if self._received is not None:
             for _ in range(self._received.qsize()):
-                r = self._received.get_nowait()
-                if self._take(r):
+                r = self.link.accept(*self._received.get_nowait())
+                if r is not None and self._take(r):
                     yield r
 
     def _next(self, timeout: float) -> Received | None:
         if self._received is None:
             return self.link.recv(min(RECEIVE_WAKE_S, timeout))
         try:
-            return self._received.get(timeout=timeout)
+            unit = self._received.get(timeout=timeout)
         except queue.Empty:
             return None
+        return self.link.accept(*unit)
 
     def _take(self, r: Received) -> bool:
         """Bookkeeping for one message; True for a dot frame to hand out."""
@@ -158,11 +159,11 @@ class ModuleHost:
         assert self._received is not None
         while self._receiving:
             try:
-                r = self.link.recv(RECEIVE_WAKE_S)
+                units = self.link.read_units(RECEIVE_WAKE_S)
             except (LinkClosed, OSError, ValueError):  # closed under the thread
                 return
-            if r is not None:
-                self._received.put(r)
+            for unit in units:
+                self._received.put(unit)
 
     def close(self) -> None:
         """Stop the receive thread (if any) and close the link."""
