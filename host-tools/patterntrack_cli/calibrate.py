@@ -235,11 +235,31 @@ def run_intrinsics(args) -> int:
     print(f"wrote {args.out}")
     if args.module:
         try:
-            path = pairing_store.update(args.module, camera=out)
+            rec = pairing_store.load(args.module)
+            stored = _at_module_size(out, rec)
+            path = pairing_store.update(args.module, camera=stored)
         except pairing_store.PairingStoreError as e:
             raise CommandError(str(e)) from e
         print(f"stored the camera model in {path}")
     return 0
+
+
+def _at_module_size(model: dict, rec: dict) -> dict:
+    """The model at the size the paired module streams (from its device info at
+    pairing): rescaled when that is a pure resize of the photos, refused otherwise."""
+    from .camera_mode import CameraModeError, describe_rescale, fit_to_mode
+
+    size = (rec.get("device") or {}).get("size")
+    if not size:
+        return model
+    cam = Camera.from_dict(model, "the calibration")
+    try:
+        fitted = fit_to_mode(cam, int(size[0]), int(size[1]), "the calibration")
+    except CameraModeError as e:
+        raise CommandError(f"{e}; the pairing was not changed") from None
+    if fitted is not cam:
+        print(f"note: for module {rec['module_id']}: {describe_rescale(cam, fitted, 'the model')}")
+    return fitted.to_dict()
 
 
 def _pair_photos(ir: list[Path], phone: list[Path]) -> list[tuple[str, Path, Path]]:

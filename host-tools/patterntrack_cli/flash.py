@@ -2,10 +2,20 @@
 
 from __future__ import annotations
 
+import shutil
+import subprocess
 from pathlib import Path
 
-from .cli import CommandError
-from .image_builder import EM_AARCH64, DiskImage, FlashError, SshTarget, build_plan, elf_machine
+from .cli import CommandError, UsageError
+from .elf_info import ElfError, read_elf
+from .image_builder import (
+    EM_AARCH64,
+    DiskImage,
+    FlashError,
+    ModuleSetup,
+    SshTarget,
+    build_plan,
+)
 from .progress import Progress
 
 REPO = Path(__file__).resolve().parents[2]
@@ -58,6 +68,37 @@ def register(sub) -> None:
         help="device-tree overlay of the IR camera sensor for config.txt (default ov5647)",
     )
     p.add_argument(
+        "--allow-sim-daemon",
+        action="store_true",
+        help="install a patterntrackd built without libcamera (a module without camera: "
+        "needs --source sim:DIR or file:DIR)",
+    )
+    p.add_argument(
+        "--source",
+        default="libcamera",
+        help="patterntrackd --source on the module (default libcamera)",
+    )
+    p.add_argument(
+        "--link",
+        help="patterntrackd --link: udp://HOST:PORT sends to the host running pair/track "
+        "(e.g. udp://myhost.local:9750; an iPhone needs this, it has no USB host link to a "
+        "Pi); default: the unit's own (USB HID gadget)",
+    )
+    g = p.add_argument_group("Raspberry Pi OS first boot (image only)")
+    g.add_argument("--hostname", help="the module's hostname, e.g. patterntrack")
+    g.add_argument("--user", help="login user created at first boot, e.g. pi")
+    g.add_argument(
+        "--password-file", type=Path, help="file holding --user's password (hashed here)"
+    )
+    g.add_argument(
+        "--ssh-key",
+        type=Path,
+        help="public key (e.g. ~/.ssh/id_ed25519.pub) --user logs in with; enables ssh",
+    )
+    g.add_argument("--wifi-country", help="Wi-Fi regulatory country, ISO 3166 code, e.g. GB")
+    g.add_argument("--wifi-ssid", help="Wi-Fi network name")
+    g.add_argument("--wifi-psk-file", type=Path, help="file holding the Wi-Fi passphrase")
+    p.add_argument(
         "--enable-ssh", action="store_true", help="also enable the ssh server on first boot"
     )
     p.add_argument("--reboot", action="store_true", help="with --ssh: reboot the module when done")
@@ -68,29 +109,82 @@ def register(sub) -> None:
 
 
 def find_daemon() -> Path:
-    """The aarch64 patterntrackd from a cross build in build/<config>/firmware/."""
+    """The aarch64 patterntrackd from a cross build in build/<config>/firmware/: one
+    linked to libcamera (`scripts/build.sh aarch64`) before any other."""
+    found = []
     for cand in sorted((REPO / "build").glob("*/firmware/patterntrackd")):
         try:
-            with open(cand, "rb") as f:
-                head = f.read(64)
-        except OSError:
+            info = read_elf(cand.read_bytes())
+        except (OSError, ElfError):
             continue
-        if elf_machine(head) == EM_AARCH64:
-            return cand
-    raise CommandError(
-        "no aarch64 patterntrackd found under build/*/firmware/: cross-build the firmware "
-        "for the Pi, or pass --daemon PATH"
+        if info.machine == EM_AARCH64:
+            found.append((not info.needs("libcamera.so"), cand))
+    if not found:
+        raise CommandError(
+            "no aarch64 patterntrackd found under build/*/firmware/: build it with "
+            "`scripts/build.sh aarch64`, or pass --daemon PATH"
+        )
+    return min(found)[1]
+
+
+def _read_secret(path: Path | None, what: str) -> str | None:
+    if path is None:
+        return None
+    try:
+        text = path.read_text().strip("\r\n")
+    except OSError as e:
+        raise CommandError(f"cannot read {what} {path}: {e.strerror}") from None
+    if not text:
+        raise CommandError(f"{what} {path} is empty")
+    return text
+
+
+def hash_password(password: str) -> str:
+    """SHA-512 crypt(3) hash, as userconf.txt wants (`openssl passwd -6`)."""
+    if shutil.which("openssl") is None:
+        raise CommandError(
+            "`openssl` is not installed (Debian package openssl): it hashes --password-file"
+        )
+    p = subprocess.run(["openssl", "passwd", "-6", "-stdin"], input=password + "\n",
+                       capture_output=True, text=True)  # fmt: skip
+    if p.returncode != 0 or not p.stdout.startswith("$6$"):
+        raise CommandError(f"hashing the password failed: {p.stderr.strip()}")
+    return p.stdout.strip()
+
+
+def module_setup(args) -> ModuleSetup:
+    password = _read_secret(args.password_file, "--password-file")
+    keys = _read_secret(args.ssh_key, "--ssh-key")
+    if keys is not None and "PRIVATE KEY" in keys:
+        raise UsageError(f"--ssh-key {args.ssh_key} is a private key: give the .pub file")
+    return ModuleSetup(
+        source=args.source,
+        link=args.link,
+        allow_sim_daemon=args.allow_sim_daemon,
+        hostname=args.hostname,
+        user=args.user,
+        password_hash=hash_password(password) if password is not None else None,
+        ssh_keys=keys,
+        wifi_country=args.wifi_country,
+        wifi_ssid=args.wifi_ssid,
+        wifi_psk=_read_secret(args.wifi_psk_file, "--wifi-psk-file"),
     )
 
 
 def run(args) -> int:
     if (args.image is None) == (args.ssh is None):
-        raise CommandError(
+        raise UsageError(
             "give an image file to edit (patterntrack flash pi.img) or a module to reach "
             "(patterntrack flash --ssh pi@HOST), not both"
         )
     if args.reboot and not args.ssh:
-        raise CommandError("--reboot only applies with --ssh")
+        raise UsageError("--reboot only applies with --ssh")
+    setup = module_setup(args)
+    if args.ssh and setup.system_changes():
+        raise UsageError(
+            f"{', '.join('--' + n.replace('_', '-') for n in setup.system_changes())}: only "
+            "for an image (first boot); on a running Pi use raspi-config"
+        )
     daemon = args.daemon or find_daemon()
     try:
         plan = build_plan(
@@ -101,6 +195,7 @@ def run(args) -> int:
             args.enable_ssh,
             camera=args.camera,
             key=args.key,
+            setup=setup,
         )
         target = DiskImage(args.image) if args.image else SshTarget(args.ssh, args.port)
     except FlashError as e:
@@ -112,7 +207,18 @@ def run(args) -> int:
     for unit, tgt in plan.enable:
         print(f"  enable {unit} (wanted by {tgt})")
     print("  config.txt: " + "; ".join(plan.config_lines[1:]))
-    print("  cmdline.txt: modules-load=" + ",".join(plan.cmdline_modules))
+    print("  cmdline.txt: modules-load=" + ",".join(plan.cmdline_modules)
+          + "".join(f" {k}={v}" for k, v in plan.cmdline_params.items()))  # fmt: skip
+    for name in plan.boot_files:
+        print(f"  boot partition: {name}")
+    if plan.hostname:
+        print(f"  hostname: {plan.hostname} (/etc/hostname, /etc/hosts)")
+    needs = ", ".join(plan.daemon_needs) or "none (static)"
+    print(f"  patterntrackd needs: {needs}")
+    for note in plan.notes:
+        print(f"note: {note}")
+    for what in plan.missing:
+        print(f"missing: {what}")
     if args.dry_run:
         print("dry run: nothing changed")
         return 0

@@ -16,6 +16,16 @@ targets apply one plan:
 The units and the USB gadget script come from the firmware's `firmware/system/`;
 where each file goes is read from the units themselves (ExecStart paths,
 `--config` arguments, [Install] WantedBy).
+
+`ModuleSetup` is what flash chooses for this module: the daemon's source and link
+(written as a systemd drop-in that replaces the unit's ExecStart), and for an image,
+the Raspberry Pi OS first-boot set-up: the user (`userconf.txt` on the boot partition,
+read by userconf-pi at first boot), ssh login keys, Wi-Fi (a NetworkManager keyfile,
+the regulatory country on the kernel command line, the saved rfkill state cleared)
+and the hostname. The daemon starts with a config that reads the pairing key only
+once a key is installed: until then it runs unpaired (status and device info only),
+so `patterntrack pair` finds a freshly flashed module; `pair --ssh` (or flash --key)
+installs the key and `paired.env`, which switches the unit to the keyed config.
 """
 
 from __future__ import annotations
@@ -27,16 +37,30 @@ import shlex
 import shutil
 import subprocess
 import tempfile
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
+from .elf_info import EM_AARCH64, ElfError, read_elf
+
 SECTOR = 512
-EM_AARCH64 = 183
 DAEMON_DEST = "/usr/local/bin/patterntrackd"
 CONFIG_DEST = "/etc/patterntrack/patterntrackd.json"
 BLOCK_BEGIN = "# >>> patterntrack (managed by `patterntrack flash`; edits here are replaced)"
 BLOCK_END = "# <<< patterntrack"
 CMDLINE_MODULES = ("dwc2", "libcomposite")
+PAIRED_ENV = "/etc/patterntrack/paired.env"  # selects the keyed config once a key is in
+CONFIG_VAR = "PATTERNTRACK_CONFIG"
+DROP_IN_NAME = "flash.conf"
+WIFI_CONNECTION = "/etc/NetworkManager/system-connections/patterntrack-wifi.nmconnection"
+SSH_KEYS_DIR = "/etc/ssh/authorized_keys.d"
+SSHD_DROP_IN = "/etc/ssh/sshd_config.d/patterntrack.conf"
+RFKILL_DIR = "/var/lib/systemd/rfkill"
+_HOSTNAME_RE = re.compile(r"^(?!-)[a-z0-9-]{1,63}(?<!-)$")
+_USER_RE = re.compile(r"^[a-z_][a-z0-9_-]{0,31}$")
+_COUNTRY_RE = re.compile(r"^[A-Z]{2}$")
+_LINK_RE = re.compile(r"^(udp://[^\s:]+:\d{1,5}|serial:/\S+|hid:/\S+)$")
+_SOURCE_RE = re.compile(r"^(libcamera(:\S+)?|sim(:/\S+)?|file:/\S+)$")
 # GPT partition type GUIDs and MBR type codes of the two partitions a Pi image has.
 _FAT_TYPES = {
     "b",
@@ -65,12 +89,39 @@ class FileInstall:
 
 
 @dataclass
+class ModuleSetup:
+    """Choices for this module beyond the firmware's files (None: leave as it is)."""
+
+    source: str = "libcamera"  # patterntrackd --source
+    link: str | None = None  # patterntrackd --link; None: the unit's own (USB HID)
+    allow_sim_daemon: bool = False  # install a daemon built without libcamera
+    hostname: str | None = None
+    user: str | None = None
+    password_hash: str | None = None  # crypt(3) hash, e.g. from `openssl passwd -6`
+    ssh_keys: str | None = None  # authorized_keys lines for `user`
+    wifi_country: str | None = None  # ISO 3166 alpha-2, e.g. GB
+    wifi_ssid: str | None = None
+    wifi_psk: str | None = None
+
+    def system_changes(self) -> list[str]:
+        names = ("hostname", "user", "ssh_keys", "wifi_ssid")
+        return [n for n in names if getattr(self, n) is not None]
+
+
+@dataclass
 class Plan:
     files: list[FileInstall] = field(default_factory=list)
     enable: list[tuple[str, str]] = field(default_factory=list)  # (unit, target wanting it)
     config_lines: list[str] = field(default_factory=list)  # config.txt block
     cmdline_modules: tuple[str, ...] = CMDLINE_MODULES
+    cmdline_params: dict[str, str] = field(default_factory=dict)  # e.g. regulatory domain
     enable_ssh: bool = False
+    boot_files: dict[str, bytes] = field(default_factory=dict)  # e.g. userconf.txt
+    hostname: str | None = None
+    unblock_wifi: bool = False
+    notes: list[str] = field(default_factory=list)  # what flash decided, shown to the user
+    daemon_needs: list[str] = field(default_factory=list)  # its NEEDED libraries
+    missing: list[str] = field(default_factory=list)  # what the module will lack, and how
 
 
 # ----------------------------------------------------------------------------- plan
@@ -123,6 +174,133 @@ def _read_optional(path: Path | None, what: str) -> bytes | None:
         raise FlashError(f"cannot read {what} {path}: {e.strerror}") from None
 
 
+def _exec_start(unit_text: str) -> list[str] | None:
+    for line in unit_text.splitlines():
+        m = re.match(r"\s*ExecStart\s*=\s*(.+)", line)
+        if m:
+            return shlex.split(m.group(1))
+    return None
+
+
+def _with_option(argv: list[str], name: str, value: str) -> list[str]:
+    """argv with `name VALUE` set (replaced when present, else appended)."""
+    out = list(argv)
+    if name in out:
+        i = out.index(name)
+        out[i + 1 : i + 2] = [value]
+    else:
+        out += [name, value]
+    return out
+
+
+def check_daemon(daemon: Path, data: bytes, setup: ModuleSetup, check_arch: bool) -> list[str]:
+    """Refuse a daemon that is not for the Pi, or one without camera support unless
+    asked; returns its NEEDED libraries."""
+    machine = elf_machine(data)
+    if machine is None:
+        raise FlashError(
+            f"{daemon} is not an ELF program: pass the cross-built patterntrackd (aarch64) "
+            "with --daemon"
+        )
+    if check_arch and machine != EM_AARCH64:
+        raise FlashError(
+            f"{daemon} is an ELF for machine {machine}, not aarch64: the Pi Zero 2 W runs "
+            "64-bit Arm; pass the cross-built patterntrackd (aarch64) with --daemon"
+        )
+    try:
+        info = read_elf(data)
+    except ElfError as e:
+        raise FlashError(f"{daemon}: unreadable ELF headers ({e}); rebuild it") from None
+    camera = info.needs("libcamera.so")
+    if not camera and not setup.allow_sim_daemon:
+        kind = "a static program" if info.interpreter is None else "linked without libcamera"
+        raise FlashError(
+            f"{daemon} is {kind}: it has no camera support, and on the Pi its service would "
+            "restart forever. Build the camera daemon with `scripts/build.sh aarch64` "
+            "(linked to the Pi's libcamera.so.0.7) and pass it with --daemon, or pass "
+            "--allow-sim-daemon with --source sim:DIR|file:DIR for a module without camera"
+        )
+    if not camera and setup.source.startswith("libcamera"):
+        raise FlashError(
+            f"{daemon} has no camera support, so --source {setup.source} cannot run: give "
+            "--source sim:DIR or --source file:DIR (a capture folder on the module)"
+        )
+    return info.needed
+
+
+def _camera_for_mode(path: Path, data: bytes, cfg_obj: dict, notes: list[str]) -> bytes:
+    """camera.json at the config's camera mode: as given, rescaled, or refused."""
+    from patterntrack.camera import Camera, CameraError
+
+    from .camera_mode import CameraModeError, describe_rescale, fit_to_mode
+
+    try:
+        cam = Camera.from_dict(json.loads(data), str(path))
+    except (ValueError, CameraError) as e:
+        raise FlashError(f"--camera {path}: {e}") from None
+    mode = cfg_obj.get("camera") or {}
+    w, h = int(mode.get("width", cam.width)), int(mode.get("height", cam.height))
+    try:
+        fitted = fit_to_mode(cam, w, h, str(path))
+    except CameraModeError as e:
+        raise FlashError(str(e)) from None
+    if fitted is cam:
+        return data
+    notes.append(describe_rescale(cam, fitted, path.name))
+    return (json.dumps(fitted.to_dict(), indent=2) + "\n").encode()
+
+
+def _wifi_keyfile(ssid: str, psk: str) -> bytes:
+    """NetworkManager keyfile (Raspberry Pi OS Bookworm and later) for a WPA-PSK network."""
+    lines = [
+        "[connection]", "id=patterntrack-wifi", f"uuid={uuid.uuid4()}", "type=wifi",
+        "autoconnect=true", "", "[wifi]", "mode=infrastructure", f"ssid={ssid}", "",
+        "[wifi-security]", "key-mgmt=wpa-psk", f"psk={psk}", "", "[ipv4]", "method=auto",
+        "", "[ipv6]", "method=auto", "",
+    ]  # fmt: skip
+    return "\n".join(lines).encode()
+
+
+def _check_setup(setup: ModuleSetup) -> None:
+    if setup.link is not None and not _LINK_RE.match(setup.link):
+        raise FlashError(
+            f"--link {setup.link!r}: give udp://HOST:PORT (the host running `patterntrack "
+            "pair`/`track`, e.g. udp://myhost.local:9750), serial:/dev/ttyGS0 or hid:/dev/hidg0"
+        )
+    if not _SOURCE_RE.match(setup.source):
+        raise FlashError(
+            f"--source {setup.source!r}: give libcamera, sim:/PATH or file:/PATH (on the module)"
+        )
+    if setup.hostname is not None and not _HOSTNAME_RE.match(setup.hostname):
+        raise FlashError(
+            f"--hostname {setup.hostname!r}: lower-case letters, digits and '-', 1-63 "
+            "characters, not starting or ending with '-'"
+        )
+    if setup.user is not None:
+        if not _USER_RE.match(setup.user):
+            raise FlashError(f"--user {setup.user!r}: a lower-case Linux user name, e.g. pi")
+        if setup.password_hash is None and setup.ssh_keys is None:
+            raise FlashError(
+                f"--user {setup.user} needs a way to log in: --password-file and/or "
+                "--ssh-key (a public key, for `pair --ssh`)"
+            )
+    if setup.password_hash is not None and not setup.password_hash.startswith("$"):
+        raise FlashError("the password hash is not a crypt(3) hash")
+    if (setup.password_hash is not None or setup.ssh_keys is not None) and setup.user is None:
+        raise FlashError("--password-file and --ssh-key need --user NAME")
+    wifi = (setup.wifi_country, setup.wifi_ssid, setup.wifi_psk)
+    if any(v is not None for v in wifi) and any(v is None for v in wifi):
+        raise FlashError("Wi-Fi needs all of --wifi-country, --wifi-ssid and --wifi-psk-file")
+    if setup.wifi_country is not None and not _COUNTRY_RE.match(setup.wifi_country):
+        raise FlashError(
+            f"--wifi-country {setup.wifi_country!r}: the two-letter ISO 3166 code, e.g. GB, US, DE"
+        )
+    if setup.wifi_ssid is not None and not 1 <= len(setup.wifi_ssid.encode()) <= 32:
+        raise FlashError("--wifi-ssid must be 1-32 bytes")
+    if setup.wifi_psk is not None and not 8 <= len(setup.wifi_psk) <= 63:
+        raise FlashError("the Wi-Fi passphrase must be 8-63 characters (WPA2-PSK)")
+
+
 def build_plan(
     daemon: Path,
     system_dir: Path,
@@ -132,26 +310,24 @@ def build_plan(
     check_arch: bool = True,
     camera: Path | None = None,
     key: Path | None = None,
+    setup: ModuleSetup | None = None,
 ) -> Plan:
     """Collect everything to install. Raises FlashError for a missing or wrong file.
 
     `config` defaults to the firmware's `system_dir/patterntrackd.json`; `camera`
-    (camera.json) and `key` (pairing key) go where that config's `camera.camera_file`
-    and `key_file` say."""
+    (camera.json, rescaled to the config's camera mode when that is a pure resize) and
+    `key` (pairing key) go where that config's `camera.camera_file` and `key_file` say."""
+    setup = setup or ModuleSetup()
+    _check_setup(setup)
     try:
         daemon_bytes = daemon.read_bytes()
     except OSError as e:
         raise FlashError(
             f"cannot read the firmware binary {daemon}: {e.strerror}; build it for the Pi "
-            "with the aarch64 cross build or pass --daemon PATH"
+            "with `scripts/build.sh aarch64` or pass --daemon PATH"
         ) from None
-    machine = elf_machine(daemon_bytes)
-    if check_arch and machine != EM_AARCH64:
-        kind = "not an ELF program" if machine is None else f"an ELF for machine {machine}"
-        raise FlashError(
-            f"{daemon} is {kind}, not aarch64: the Pi Zero 2 W runs 64-bit Arm; pass the "
-            "cross-built patterntrackd (aarch64) with --daemon"
-        )
+    plan = Plan(enable_ssh=enable_ssh or setup.ssh_keys is not None)
+    plan.daemon_needs = check_daemon(daemon, daemon_bytes, setup, check_arch)
     if not system_dir.is_dir():
         raise FlashError(f"{system_dir}: no such folder (the firmware's system files)")
     units = sorted(system_dir.glob("*.service"))
@@ -160,17 +336,18 @@ def build_plan(
             f"{system_dir} has no systemd units (*.service); pass --system-dir with the "
             "firmware's system files"
         )
-    plan = Plan(enable_ssh=enable_ssh)
     local = {p.name: p for p in system_dir.iterdir() if p.is_file()}
     placed: set[str] = set()
     daemon_dest = DAEMON_DEST
     config_dest = CONFIG_DEST
+    daemon_unit: tuple[str, list[str]] | None = None
     for unit in units:
         text = unit.read_text()
         for path in _exec_paths(text):
             name = PurePosixPath(path).name
             if name == "patterntrackd":
                 daemon_dest = path
+                daemon_unit = (unit.name, _exec_start(text) or [path])
             elif name in local and name not in placed:
                 plan.files.append(
                     FileInstall(path, local[name].read_bytes(), 0o755, f"{name} (from {unit.name})")
@@ -194,6 +371,8 @@ def build_plan(
             cfg_obj = json.loads(cfg)
         except ValueError as e:
             raise FlashError(f"--config {config} is not valid JSON: {e}") from None
+        if not isinstance(cfg_obj, dict):
+            raise FlashError(f"--config {config} is not a JSON object")
         plan.files.append(FileInstall(config_dest, cfg, 0o644, f"config ({config.name})"))
     for path, what, dest, mode in (
         (camera, "--camera", (cfg_obj.get("camera") or {}).get("camera_file"), 0o644),
@@ -207,7 +386,17 @@ def build_plan(
                 f"{what} given but the config names no place for it "
                 f"({'camera.camera_file' if what == '--camera' else 'key_file'})"
             )
+        if what == "--camera":
+            data = _camera_for_mode(path, data, cfg_obj, plan.notes)
         plan.files.append(FileInstall(dest, data, mode, f"{what[2:]} ({path.name})"))
+    if camera is None and setup.source.startswith("libcamera"):
+        plan.missing.append(
+            "no --camera: the daemon refuses to start without the module's camera.json "
+            "(`patterntrack calibrate intrinsics ... -o camera.json`)"
+        )
+    if daemon_unit is not None and cfg is not None:
+        _plan_daemon_start(plan, daemon_unit, daemon_dest, config_dest, cfg_obj, key, setup)
+    _plan_system(plan, setup)
     plan.config_lines = [
         "[all]",
         "camera_auto_detect=0",
@@ -215,6 +404,121 @@ def build_plan(
         "dtoverlay=dwc2,dr_mode=peripheral",
     ]
     return plan
+
+
+def unpaired_config_path(config_dest: str) -> str:
+    p = PurePosixPath(config_dest)
+    return str(p.with_name(p.stem + "-unpaired" + p.suffix))
+
+
+def _plan_daemon_start(plan, daemon_unit, daemon_dest, config_dest, cfg_obj, key, setup) -> None:
+    """A drop-in replacing the daemon unit's ExecStart: the chosen source and link, and
+    the config that reads the key only once one is installed."""
+    unit, argv = daemon_unit
+    argv = [daemon_dest, *argv[1:]]
+    argv = _with_option(argv, "--source", setup.source)
+    if setup.link is not None:
+        argv = _with_option(argv, "--link", setup.link)
+    argv = _with_option(argv, "--config", "${" + CONFIG_VAR + "}")
+    unpaired = dict(cfg_obj, key_file="")
+    unpaired_dest = unpaired_config_path(config_dest)
+    plan.files.append(
+        FileInstall(
+            unpaired_dest,
+            (json.dumps(unpaired, indent=2) + "\n").encode(),
+            0o644,
+            "config until a pairing key is installed (no key_file)",
+        )
+    )
+    drop_in = "\n".join([
+        "# Written by `patterntrack flash`: the daemon's source and link for this module, and",
+        "# its config: without the pairing key until one is installed (`patterntrack pair",
+        f"# --ssh` or `flash --key` write the key and {PAIRED_ENV}, which selects the config",
+        "# that reads it).",
+        "[Service]",
+        f"Environment={CONFIG_VAR}={unpaired_dest}",
+        f"EnvironmentFile=-{PAIRED_ENV}",
+        "ExecStart=",
+        "ExecStart=" + " ".join(shlex.quote(a) if "$" not in a else a for a in argv),
+        "",
+    ])  # fmt: skip
+    plan.files.append(
+        FileInstall(
+            f"/etc/systemd/system/{unit}.d/{DROP_IN_NAME}",
+            drop_in.encode(),
+            0o644,
+            f"{unit} drop-in (source {setup.source}, link {setup.link or 'as the unit'})",
+        )
+    )
+    if key is not None:
+        plan.files.append(
+            FileInstall(PAIRED_ENV, paired_env(config_dest), 0o644, "selects the keyed config")
+        )
+    else:
+        plan.missing.append(
+            "no --key: the module starts unpaired (status only); pair it with "
+            "`patterntrack pair --phone MODEL --ssh USER@HOST`, which installs a key"
+        )
+    if setup.link is None:
+        plan.notes.append(
+            f"link: as {unit} says ({argv[argv.index('--link') + 1] if '--link' in argv else '?'})"
+            "; an iPhone has no USB host link to a Pi: use --link udp://HOST:9750"
+        )
+
+
+def paired_env(config_dest: str) -> bytes:
+    return f"{CONFIG_VAR}={config_dest}\n".encode()
+
+
+def _plan_system(plan: Plan, setup: ModuleSetup) -> None:
+    """Raspberry Pi OS first-boot set-up: user, ssh keys, Wi-Fi, hostname."""
+    if setup.user is not None and setup.password_hash is not None:
+        plan.boot_files["userconf.txt"] = f"{setup.user}:{setup.password_hash}\n".encode()
+    elif setup.user is not None:
+        # userconf-pi wants a password; a locked one ("!") leaves only key login.
+        plan.boot_files["userconf.txt"] = f"{setup.user}:!\n".encode()
+    if setup.ssh_keys is not None:
+        plan.files.append(
+            FileInstall(
+                f"{SSH_KEYS_DIR}/{setup.user}",
+                setup.ssh_keys.strip().encode() + b"\n",
+                0o644,
+                f"ssh login keys of {setup.user}",
+            )
+        )
+        plan.files.append(
+            FileInstall(
+                SSHD_DROP_IN,
+                (
+                    "# Written by `patterntrack flash`: login keys also in "
+                    f"{SSH_KEYS_DIR}/USER (root-owned).\n"
+                    f"AuthorizedKeysFile .ssh/authorized_keys {SSH_KEYS_DIR}/%u\n"
+                ).encode(),
+                0o644,
+                "sshd: read those keys",
+            )
+        )
+    if setup.wifi_ssid is not None:
+        plan.files.append(
+            FileInstall(
+                WIFI_CONNECTION,
+                _wifi_keyfile(setup.wifi_ssid, setup.wifi_psk or ""),
+                0o600,
+                f"Wi-Fi {setup.wifi_ssid!r} (NetworkManager)",
+            )
+        )
+        plan.cmdline_params["cfg80211.ieee80211_regdom"] = setup.wifi_country or ""
+        plan.unblock_wifi = True
+    plan.hostname = setup.hostname
+
+
+def hosts_with_hostname(hosts: str, hostname: str) -> str:
+    """/etc/hosts with the 127.0.1.1 line naming `hostname` (Debian's convention)."""
+    lines = [ln for ln in hosts.splitlines() if not re.match(r"\s*127\.0\.1\.1\s", ln)]
+    if not any(re.match(r"\s*127\.0\.0\.1\s", ln) for ln in lines):
+        lines.insert(0, "127.0.0.1\tlocalhost")
+    lines.append(f"127.0.1.1\t{hostname}")
+    return "\n".join(lines) + "\n"
 
 
 def edit_config_txt(text: str, lines: list[str]) -> str:
@@ -225,12 +529,17 @@ def edit_config_txt(text: str, lines: list[str]) -> str:
     return (text + "\n\n" if text else "") + block + "\n"
 
 
-def edit_cmdline_txt(text: str, modules: tuple[str, ...]) -> str:
+def edit_cmdline_txt(
+    text: str, modules: tuple[str, ...], params: dict[str, str] | None = None
+) -> str:
     """cmdline.txt is one line: add the modules to `modules-load=` (merging with one
-    already there) right after `rootwait`, or at the end."""
+    already there) right after `rootwait`, or at the end; set `params` (key=value,
+    replacing the same key)."""
     words = text.split()
     if not words:
         raise FlashError("cmdline.txt is empty: this does not look like a Raspberry Pi OS boot")
+    for k, v in (params or {}).items():
+        words = [w for w in words if not w.startswith(k + "=")] + [f"{k}={v}"]
     have: list[str] = []
     idx = None
     for i, w in enumerate(words):
@@ -371,7 +680,37 @@ class DiskImage:
                 cmds += [f"sif {cur} uid 0", f"sif {cur} gid 0", f"sif {cur} mode 040755"]
         return cmds
 
+    def _system_files(self, plan: Plan) -> None:
+        """Files that depend on what the image holds: hostname, saved rfkill state."""
+        if plan.hostname is not None:
+            hosts = self.read_root("/etc/hosts").decode() if self.exists("/etc/hosts") else ""
+            plan.files.append(
+                FileInstall("/etc/hostname", f"{plan.hostname}\n".encode(), 0o644, "hostname")
+            )
+            plan.files.append(
+                FileInstall(
+                    "/etc/hosts", hosts_with_hostname(hosts, plan.hostname).encode(), 0o644,
+                    "hosts (127.0.1.1 names the module)",
+                )
+            )  # fmt: skip
+        if plan.unblock_wifi and self.exists(RFKILL_DIR):
+            for name in self.list_dir(RFKILL_DIR):
+                if name.endswith(":wlan"):
+                    plan.files.append(
+                        FileInstall(f"{RFKILL_DIR}/{name}", b"0\n", 0o644, "Wi-Fi not blocked")
+                    )
+
+    def list_dir(self, path: str) -> list[str]:
+        out = self.debugfs([f"ls -p {path}"])
+        names = []
+        for line in out.splitlines():
+            f = line.strip().strip("/").split("/")
+            if len(f) >= 5 and f[4] not in (".", ".."):
+                names.append(f[4])
+        return names
+
     def install(self, plan: Plan, progress=None) -> None:
+        self._system_files(plan)
         self._install_root(plan, progress)
         self._edit_boot(plan)
         if progress:
@@ -413,10 +752,13 @@ class DiskImage:
             )
         self.write_boot("config.txt", edit_config_txt(cfg.decode(), plan.config_lines).encode())
         self.write_boot(
-            "cmdline.txt", edit_cmdline_txt(cmdline.decode(), plan.cmdline_modules).encode()
+            "cmdline.txt",
+            edit_cmdline_txt(cmdline.decode(), plan.cmdline_modules, plan.cmdline_params).encode(),
         )
         if plan.enable_ssh:
             self.write_boot("ssh", b"")
+        for name, data in plan.boot_files.items():
+            self.write_boot(name, data)
 
 
 # ----------------------------------------------------------------------------- ssh
@@ -495,7 +837,10 @@ class SshTarget:
             cmdline = self._ssh(f"cat {q(boot + '/cmdline.txt')}", "reading cmdline.txt").decode()
             for name, text in (
                 ("config.txt", edit_config_txt(cfg, plan.config_lines)),
-                ("cmdline.txt", edit_cmdline_txt(cmdline, plan.cmdline_modules)),
+                (
+                    "cmdline.txt",
+                    edit_cmdline_txt(cmdline, plan.cmdline_modules, plan.cmdline_params),
+                ),
             ):
                 local = Path(tmp) / name
                 local.write_text(text)

@@ -8,7 +8,9 @@ Pairing (`patterntrack pair --phone MODEL`):
      writes it for you to install (e.g. onto the SD card);
   3. push an authenticated config (exposure, status period, streaming) and wait for
      the module's ack, which proves both ends hold the same key;
-  4. store the pairing record (see pairing_store) with owner-only permissions.
+  4. store the pairing record (see pairing_store) with owner-only permissions, with a
+     fresh app token: the secret your AR app presents to `track`'s pose server from
+     another machine (it is not the module's key and opens nothing on the module).
 Nothing is stored when the module cannot be found or refuses the key.
 """
 
@@ -26,7 +28,8 @@ import time
 from pathlib import Path
 
 from . import pairing_store as store
-from .cli import CommandError
+from .cli import CommandError, UsageError
+from .image_builder import CONFIG_VAR, PAIRED_ENV
 from .module_link import (
     DEFAULT_UDP_PORT,
     LinkError,
@@ -38,6 +41,8 @@ from .module_link import (
 
 USB_STRING = "PatternTrack"  # manufacturer/product string the gadget sets
 KEY_PATH = "/etc/patterntrack/pairing.key"
+CONFIG_PATH = "/etc/patterntrack/patterntrackd.json"
+PAIRED_ENV_LINE = f"{CONFIG_VAR}={CONFIG_PATH}"
 
 
 def register(sub) -> None:
@@ -80,6 +85,11 @@ def register(sub) -> None:
         help="push the config of an existing pairing and confirm the module holds its key",
     )
     p.add_argument("--list", action="store_true", help="list the pairings on this host")
+    p.add_argument(
+        "--show-token",
+        metavar="ID",
+        help="print the app token of a pairing (for an AR app reaching `track` over the LAN)",
+    )
     p.add_argument("--scan", action="store_true", help="list modules found on USB and the network")
     p.add_argument(
         "--list-phones", action="store_true", help="list the phone models that can be chosen"
@@ -230,7 +240,11 @@ def install_key_ssh(target: str, key: bytes) -> None:
                     "BatchMode=yes",
                     target,
                     f"sudo install -D -m 600 -o root -g root {shlex.quote(stage)} {KEY_PATH} && "
-                    f"rm -f {shlex.quote(stage)} && sudo systemctl restart patterntrackd",
+                    f"rm -f {shlex.quote(stage)} && "
+                    # A flashed module's unit reads the key once paired.env selects the
+                    # keyed config (image_builder); harmless on a unit without the drop-in.
+                    f"echo {PAIRED_ENV_LINE} | sudo tee {PAIRED_ENV} >/dev/null && "
+                    "sudo systemctl restart patterntrackd",
                 ],
                 "installing the key",
             ),  # fmt: skip
@@ -244,6 +258,25 @@ def install_key_ssh(target: str, key: bytes) -> None:
                 )
     finally:
         os.unlink(local)
+
+
+def _camera_at_module_size(camera: dict, path: Path, device_info) -> dict:
+    """The --camera model at the size the module streams (its device info), rescaled
+    when that is a pure resize, refused otherwise."""
+    if device_info is None:
+        return camera
+    from patterntrack.camera import Camera
+
+    from .camera_mode import CameraModeError, describe_rescale, fit_to_mode
+
+    cam = Camera.from_dict(camera, str(path))
+    try:
+        fitted = fit_to_mode(cam, int(device_info.width_px), int(device_info.height_px), str(path))
+    except CameraModeError as e:
+        raise CommandError(f"{e}; nothing was changed") from None
+    if fitted is not cam:
+        print(f"note: {describe_rescale(cam, fitted, path.name)}")
+    return fitted.to_dict()
 
 
 def write_key_file(path: Path, key: bytes) -> None:
@@ -261,6 +294,15 @@ def run(args) -> int:
     try:
         if args.list:
             return _list()
+        if args.show_token:
+            rec = store.load(args.show_token)
+            if not rec.get("app_token"):
+                raise CommandError(
+                    f"the pairing of {rec['module_id']} has no app token (paired by an older "
+                    "version): pair the module again"
+                )
+            print(rec["app_token"])
+            return 0
         if args.list_phones:
             for name, d in sorted(phone_models().items()):
                 print(f"{name:<24} pattern {d['pattern']}")
@@ -333,13 +375,13 @@ def _find(link: ModuleLink, args) -> tuple[int, dict]:
 def _pair(args) -> int:
     phones = phone_models()
     if not args.phone:
-        raise CommandError("choose the phone model with --phone: " + ", ".join(sorted(phones)))
+        raise UsageError("choose the phone model with --phone: " + ", ".join(sorted(phones)))
     if args.phone not in phones:
         raise CommandError(
             f"unknown phone model {args.phone!r}; choose one of {', '.join(sorted(phones))}"
         )
     if (args.ssh is None) == (args.key_out is None):
-        raise CommandError(
+        raise UsageError(
             "say how the key reaches the module: --ssh USER@HOST (installs it and restarts "
             "the daemon) or --key-out FILE (you install it as the daemon's key_file)"
         )
@@ -363,6 +405,7 @@ def _pair(args) -> int:
             "T_device_projector": dev["T_device_projector"],
             "key": key.hex(),
             "key_id": key_id(key),
+            "app_token": secrets.token_urlsafe(24),
             "config": {"exposure_us": args.exposure_us, "slot": args.slot},
             "verified": False,
             "last_counter": 0,
@@ -384,13 +427,14 @@ def _pair(args) -> int:
                 if k in old:
                     rec[k] = old[k]
         if camera is not None:
-            rec["camera"] = camera
+            rec["camera"] = _camera_at_module_size(camera, args.camera, di)
         print(f"found {_describe(mid, info)}")
         if args.key_out:
             write_key_file(args.key_out, key)
             path = store.save(rec)
             print(f"wrote the pairing key to {args.key_out} (key id {rec['key_id']})")
             print(f"stored the pairing in {path}")
+            print(f"app token for your AR app: {rec['app_token']}")
             print(
                 f"next: install {args.key_out} on the module as the key_file of "
                 "patterntrackd's config (e.g. /etc/patterntrack/pairing.key), restart "
@@ -400,12 +444,13 @@ def _pair(args) -> int:
         install_key_ssh(args.ssh, key)
         print(f"installed the key on {args.ssh}; waiting for patterntrackd to restart")
         listen(link, max(args.timeout, 10.0), mid)
-        rec["last_counter"] = push_config(link, rec, key)
+        rec["last_counter"] = push_config(link, rec, key, timeout=max(3.0, args.timeout))
         rec["verified"] = True
         path = store.save(rec)
         store.save_counter(rec["module_id"], rec["last_counter"])
         print(f"module {rec['module_id']} accepted the config signed with the new key")
         print(f"paired with {args.phone}; stored in {path}")
+        print(f"app token for your AR app: {rec['app_token']}")
     return 0
 
 

@@ -31,6 +31,7 @@ from pathlib import Path
 
 FORMAT = "patterntrack-pairing/1"
 _ID_RE = re.compile(r"^[A-Za-z0-9._:-]{1,64}$")
+_HEX_RE = re.compile(r"^[0-9a-f]{1,16}$")
 
 
 class PairingStoreError(Exception):
@@ -46,7 +47,18 @@ def pairings_dir() -> Path:
     return config_dir() / "pairings"
 
 
+def canonical_id(module_id: str) -> str:
+    """A module id as records are named: 16 lower-case hex digits. Short or prefixed
+    hex forms (`c0ffee01`, `0xC0FFEE01`) name the same module, as `pair` reads them."""
+    t = module_id.strip().lower()
+    t = t[2:] if t.startswith("0x") else t
+    if _HEX_RE.match(t) and int(t, 16) != 0:
+        return f"{int(t, 16):016x}"
+    return module_id
+
+
 def _file_name(module_id: str) -> str:
+    module_id = canonical_id(module_id)
     if not _ID_RE.match(module_id):
         raise PairingStoreError(
             f"module id {module_id!r} has characters that cannot name a file "
@@ -95,7 +107,7 @@ def load(module_id: str) -> dict:
     if not path.is_file():
         known = ", ".join(r["module_id"] for r in list_records()) or "none"
         raise PairingStoreError(
-            f"no module {module_id!r} is paired (paired: {known}); "
+            f"no module {canonical_id(module_id)!r} is paired (paired: {known}); "
             "run `patterntrack pair` to pair it, or `patterntrack pair --list` to see pairings"
         )
     return _read(path)

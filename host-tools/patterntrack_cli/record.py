@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from pathlib import Path
 
 from .cli import CommandError
 from .live import open_sources, paired_records
 from .progress import Progress
-from .session import CaptureSource, SessionError
+from .recordings import CaptureRun
+from .session import SessionError
 
 
 def register(sub) -> None:
@@ -33,57 +35,103 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
-    from patterntrack import wire
+def _check_out(out: Path, force: bool) -> None:
+    if out.is_dir():
+        raise CommandError(
+            f"{out} is a folder: give the dot log's file name, e.g. {out / 'session.ptlog'}"
+        )
+    if not out.parent.is_dir():
+        raise CommandError(f"{out.parent}: no such folder; create it first or choose another -o")
+    if out.exists() and not force:
+        raise CommandError(f"{out} exists; pass --force to overwrite it")
 
-    if args.out.exists() and not args.force:
-        raise CommandError(f"{args.out} exists; pass --force to overwrite it")
+
+class LogWriter:
+    """Writes a dot log under a temporary name beside `out` and renames it into place
+    only when something was recorded: a failed recording leaves nothing behind (and an
+    existing log is replaced only by a complete new one)."""
+
+    def __init__(self, out: Path):
+        self.out = out
+        self.tmp = out.with_name(f".{out.name}.partial")
+        try:
+            self.f = open(self.tmp, "wb")
+        except OSError as e:
+            raise CommandError(f"cannot write {out}: {e.strerror}") from None
+        self.frames = 0
+
+    def write(self, raw: bytes) -> None:
+        try:
+            self.f.write(raw)
+        except OSError as e:
+            raise CommandError(f"writing {self.out} failed: {e.strerror}") from None
+        self.frames += 1
+
+    def finish(self, keep: bool) -> None:
+        self.f.close()
+        if keep and self.frames:
+            self.tmp.replace(self.out)
+        else:
+            self.tmp.unlink(missing_ok=True)
+
+
+def run(args) -> int:
+    _check_out(args.out, args.force)
     if args.out.suffix != ".ptlog":
         print(f"note: {args.out} does not end in .ptlog")
-    n = 0
     if args.capture:
-        try:
-            src = CaptureSource(args.capture, args.daemon)
-            with open(args.out, "wb") as f, Progress(0, "recording") as bar:
-                for dots in src:
-                    # Re-encode the daemon's dots as wire dot frames.
-                    q = int(wire.DotQuality.LIFTED)
-                    fr = wire.make_dot_frame(
-                        dots.module_id, dots.sequence, dots.pixels,
-                        dots.points, quality=[q] * len(dots.points), slot=dots.slot,
-                        exposure_start_ns=int(round(dots.t * 1e9)), flags=dots.flags,
-                    )  # fmt: skip
-                    f.write(wire.encode(dots.module_id, fr))
-                    n += 1
-                    bar.step()
-                    if args.frames and n >= args.frames:
-                        break
-        except SessionError as e:
-            raise CommandError(str(e)) from e
-        print(f"recorded {n} dot frames from {args.capture} to {args.out}")
-        return 0
+        return _record_capture(args)
     if args.duration is None and args.frames is None:
         print("recording until Ctrl-C")
     recs = paired_records(args.module)
     sources = open_sources(recs, args.link)
     end = time.monotonic() + (args.duration if args.duration else 1e12)
+    log = LogWriter(args.out)
     try:
-        with open(args.out, "wb") as f:
-            while time.monotonic() < end and not (args.frames and n >= args.frames):
-                for s in sources:
-                    for dots in s.poll(0.05):
-                        f.write(dots.raw)
-                        n += 1
-                        if args.frames and n >= args.frames:
-                            break
+        while time.monotonic() < end and not (args.frames and log.frames >= args.frames):
+            for s in sources:
+                for dots in s.poll(0.05):
+                    log.write(dots.raw)  # the module's message as received
+                    if args.frames and log.frames >= args.frames:
+                        break
     except KeyboardInterrupt:
         pass
     finally:
+        log.finish(keep=True)
         for s in sources:
             s.link.close()
-    if n == 0:
+    if log.frames == 0:
         raise CommandError(
-            "no dot frames arrived: check the modules are running (`patterntrack pair --scan`)"
+            "no dot frames arrived (nothing written): check the modules are running "
+            "(`patterntrack pair --scan`)"
         )
-    print(f"recorded {n} dot frames to {args.out}")
+    print(f"recorded {log.frames} dot frames to {args.out}")
+    return 0
+
+
+def _record_capture(args) -> int:
+    try:
+        src = CaptureRun(args.capture, args.daemon)
+    except SessionError as e:
+        raise CommandError(str(e)) from e
+    log = LogWriter(args.out)
+    ok = False
+    try:
+        with Progress(0, "recording") as bar:
+            for dots in src:
+                log.write(dots.raw)  # every dot as the module sends it (sdk/wire)
+                bar.step()
+                if args.frames and log.frames >= args.frames:
+                    break
+        ok = True
+    except SessionError as e:
+        raise CommandError(f"{e} (nothing written)") from e
+    finally:
+        log.finish(keep=ok)
+    if log.frames == 0:
+        raise CommandError(f"{args.capture} gave no dot frames (nothing written)")
+    print(f"recorded {log.frames} dot frames from {args.capture} to {args.out}")
+    if src.damage:
+        print(f"warning: {args.capture}: {src.damage.describe()}; the log holds the other frames",
+              file=sys.stderr)  # fmt: skip
     return 0

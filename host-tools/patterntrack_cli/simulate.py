@@ -5,13 +5,14 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from .cli import CommandError
+from .cli import CommandError, UsageError
 
 
 def register(sub) -> None:
     p = sub.add_parser(
         "simulate",
         help="write a simulated capture folder (IR frames, depth, plane, truth)",
+        usage="patterntrack simulate -o DIR [options]\n       patterntrack simulate --list-scenes",
         description=(
             "Simulate the module's IR camera watching a peer's LiDAR dot pattern and "
             "write a capture folder (camera.json, frames/NNNNNN.png, .depth.png, "
@@ -26,7 +27,9 @@ def register(sub) -> None:
     )
     p.add_argument("--frames", type=int, default=30, help="number of frames (default 30)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--out", type=Path, help="output capture folder")
+    p.add_argument(
+        "-o", "--out", type=Path, metavar="DIR", help="capture folder to write (required)"
+    )
     p.add_argument("--overwrite", action="store_true", help="replace frames in --out")
     p.add_argument("--no-noise", action="store_true", help="no shot/read noise, no depth noise")
     p.add_argument("--no-ambient", action="store_true", help="no ambient IR")
@@ -68,9 +71,9 @@ def run(args) -> int:
         print("\n".join(scenes.scene_names()))
         return 0
     if args.out is None:
-        raise CommandError("--out DIR is required")
+        raise UsageError("-o/--out DIR is required: the capture folder to write")
     if args.frames < 1:
-        raise CommandError(f"--frames must be >= 1, got {args.frames}")
+        raise UsageError(f"--frames must be >= 1, got {args.frames}")
     try:
         scene = scenes.scene_by_name(args.scene)
         opts = scenes.SceneOptions(

@@ -62,8 +62,7 @@ def run(args) -> int:
         except PhoneStreamError as e:
             raise CommandError(str(e)) from e
     sources = open_sources(recs, args.link)
-    frame = "phone_world" if phone is not None and T_phone_ir else "module_ir"
-    server = None if args.no_serve else start_server(args, frame)
+    server = None if args.no_serve else start_server(args)
     loop = PoseLoop(model, T_dp, T_phone_ir)
     show = Printer(args.print_rate)
     mono_to_unix = time.time() - time.monotonic()

@@ -1,15 +1,17 @@
 """Options and set-up shared by `track` and `replay`: the peer device model, the pose
-server, and printing poses."""
+server (address, TLS, app tokens), and printing poses."""
 
 from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from .cli import CommandError
-from .pose_server import PoseServer, pose_message
+from . import pairing_store as store
+from .cli import CommandError, UsageError
+from .pose_server import PoseServer, is_loopback, pose_message, tls_context
 from .session import PeerPose, se3
 
 
@@ -27,9 +29,20 @@ def add_output_options(p, serve_default: bool) -> None:
     else:
         p.add_argument("--serve", action="store_true", help="also serve poses over WebSocket")
     p.add_argument(
-        "--host", default="127.0.0.1", help="pose server address (default 127.0.0.1, local apps)"
+        "--host",
+        default="127.0.0.1",
+        help="pose server address (default 127.0.0.1: apps on this machine); 0.0.0.0 or a "
+        "LAN address for a phone's app (needs --tls-cert/--tls-key)",
     )
     p.add_argument("--port", type=int, default=8765, help="pose server port (default 8765)")
+    p.add_argument("--tls-cert", type=Path, help="PEM certificate (chain) to serve wss://")
+    p.add_argument("--tls-key", type=Path, help="PEM private key of --tls-cert")
+    p.add_argument(
+        "--insecure-lan",
+        action="store_true",
+        help="allow a non-loopback --host without TLS (poses and app tokens then cross the "
+        "network in the clear)",
+    )
     p.add_argument(
         "--print-rate",
         type=float,
@@ -53,16 +66,46 @@ def peer_model(name: str):
     return pt.PatternModel.builtin(dev["pattern"]), se3(T["R"], T["t"])
 
 
-def start_server(args, frame: str) -> PoseServer:
-    server = PoseServer(args.host, args.port, frame)
+def app_tokens() -> set[str]:
+    """The app tokens `pair` issued (one per pairing); never a module's key."""
+    return {r["app_token"] for r in store.list_records() if r.get("app_token")}
+
+
+def start_server(args) -> PoseServer:
+    """The pose server as the options ask, refusing a LAN bind without TLS (unless
+    --insecure-lan): loopback clients need nothing, others an app token."""
+    if (args.tls_cert is None) != (args.tls_key is None):
+        raise UsageError("give both --tls-cert and --tls-key")
+    local = is_loopback(args.host)
+    if not local and args.tls_cert is None and not args.insecure_lan:
+        raise UsageError(
+            f"--host {args.host} is reachable from the network: serve it over TLS with "
+            "--tls-cert CERT.pem --tls-key KEY.pem (or pass --insecure-lan to send poses "
+            "and app tokens in the clear)"
+        )
+    tls = None
+    if args.tls_cert is not None:
+        try:
+            tls = tls_context(args.tls_cert, args.tls_key)
+        except ValueError as e:
+            raise CommandError(str(e)) from None
+    tokens = app_tokens()
+    server = PoseServer(args.host, args.port, tls, tokens)
     try:
         server.start()
     except OSError as e:
         raise CommandError(
-            f"cannot serve poses on ws://{args.host}:{args.port} ({e.strerror or e}): another "
+            f"cannot serve poses on {args.host}:{args.port} ({e.strerror or e}): another "
             "`patterntrack track` may be running; stop it or pass --port"
         ) from None
     print(f"serving poses on {server.url}")
+    if not local:
+        if tokens:
+            print(f"  clients not on this machine need an app token ({len(tokens)} issued; "
+                  "`patterntrack pair --show-token ID`)")  # fmt: skip
+        else:
+            print("  warning: no pairing has an app token, so only apps on this machine "
+                  "can connect: pair the module again to issue one")  # fmt: skip
     return server
 
 
@@ -92,6 +135,14 @@ def publish(server: PoseServer | None, p: PeerPose, timestamp: float) -> None:
     if server is not None:
         server.publish(
             pose_message(
-                p.peer, p.module, timestamp, p.T[:3, :3], p.T[:3, 3], p.quality, p.inliers, p.rms
+                p.peer,
+                p.module,
+                timestamp,
+                p.T[:3, :3],
+                p.T[:3, 3],
+                p.quality,
+                p.inliers,
+                p.rms,
+                p.frame,
             )  # fmt: skip
         )

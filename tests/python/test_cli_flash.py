@@ -4,6 +4,7 @@ ssh path against a recording fake `ssh`/`scp` on PATH."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import stat
@@ -11,7 +12,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+from patterntrack.camera import Camera
 from patterntrack_cli import cli
 from patterntrack_cli.image_builder import (
     BLOCK_BEGIN,
@@ -31,14 +34,42 @@ CMDLINE = "console=serial0,115200 console=tty1 root=PARTUUID=1234-02 rootfstype=
 CONFIG = "# Raspberry Pi config\ndtparam=audio=on\ncamera_auto_detect=1\n[cm4]\notg_mode=1\n"
 
 
-def fake_daemon(path: Path) -> Path:
-    """An ELF64 header for machine 183 (aarch64), enough for the architecture check."""
+CAMERA_LIBS = ("libcamera.so.0.7", "libcamera-base.so.0.7", "libc.so.6")
+
+
+def fake_daemon(path: Path, needed: tuple[str, ...] | None = CAMERA_LIBS) -> Path:
+    """An aarch64 ELF64 with the headers the flash checks read: machine 183 and, unless
+    `needed` is None (a static program), a dynamic loader and DT_NEEDED libraries."""
+    import struct
+
     hdr = bytearray(64)
     hdr[:4] = b"\x7fELF"
     hdr[4], hdr[5], hdr[6] = 2, 1, 1
-    hdr[16:18] = (2).to_bytes(2, "little")
-    hdr[18:20] = (183).to_bytes(2, "little")
-    path.write_bytes(bytes(hdr) + b"patterntrackd body" * 100)
+    struct.pack_into("<HH", hdr, 16, 2 if needed is None else 3, 183)
+    if needed is None:
+        path.write_bytes(bytes(hdr) + b"patterntrackd body" * 100)
+        return path
+    interp = b"/lib/ld-linux-aarch64.so.1\0"
+    strtab, offsets = b"\0", []
+    for name in needed:
+        offsets.append(len(strtab))
+        strtab += name.encode() + b"\0"
+    ph_off, n_ph = 64, 3
+    interp_off = ph_off + 56 * n_ph
+    str_off = interp_off + len(interp)
+    dyn_off = (str_off + len(strtab) + 7) // 8 * 8
+    dyn = b"".join(struct.pack("<qQ", 1, o) for o in offsets)
+    dyn += struct.pack("<qQ", 5, str_off) + struct.pack("<qQ", 0, 0)
+    body = b"patterntrackd body" * 100
+    total = dyn_off + len(dyn) + len(body)
+    struct.pack_into("<Q", hdr, 32, ph_off)
+    struct.pack_into("<HHH", hdr, 52, 64, 56, n_ph)
+    phdrs = struct.pack("<IIQQQQQQ", 1, 5, 0, 0, 0, total, total, 0x1000)  # PT_LOAD, vaddr = offset
+    phdrs += struct.pack("<IIQQQQQQ", 3, 4, interp_off, interp_off, 0, len(interp), len(interp), 1)
+    phdrs += struct.pack("<IIQQQQQQ", 2, 6, dyn_off, dyn_off, 0, len(dyn), len(dyn), 8)
+    data = bytes(hdr) + phdrs + interp + strtab
+    data += b"\0" * (dyn_off - len(data)) + dyn + body
+    path.write_bytes(data)
     return path
 
 
@@ -63,6 +94,12 @@ def make_image(tmp: Path, label: str = "dos") -> Path:
     (rootdir / "etc" / "systemd" / "system").mkdir(parents=True)
     (rootdir / "usr" / "bin").mkdir(parents=True)
     (rootdir / "etc" / "hostname").write_text("raspberrypi\n")
+    (rootdir / "etc" / "hosts").write_text("127.0.0.1\tlocalhost\n::1\t\tlocalhost\n"
+                                           "127.0.1.1\t\traspberrypi\n")  # fmt: skip
+    rfkill = rootdir / "var" / "lib" / "systemd" / "rfkill"
+    rfkill.mkdir(parents=True)
+    (rfkill / "platform-3f300000.mmcnr:wlan").write_text("1\n")  # Wi-Fi blocked until set up
+    (rfkill / "platform-soc:bluetooth").write_text("0\n")
     root = tmp / "root.ext4"
     subprocess.run(["mkfs.ext4", "-q", "-F", "-d", str(rootdir), str(root), "40M"], check=True)
     with open(img, "r+b") as f:
@@ -119,7 +156,7 @@ def test_offline_flash_writes_a_bootable_module_image(tmp_path, capsys, label):
     key = tmp_path / "pairing.key"
     key.write_text("ab" * 32 + "\n")
     cam = tmp_path / "camera.json"
-    cam.write_text('{"width": 640}\n')
+    cam.write_text(json.dumps(Camera.module_ir().to_dict()) + "\n")
     args = ["flash", str(img), "--daemon", str(daemon), "--system-dir", str(units),
             "--config", str(cfg), "--enable-ssh",
             "--key", str(key), "--camera", str(cam)]  # fmt: skip
@@ -190,7 +227,7 @@ def test_offline_flash_refuses_wrong_inputs(tmp_path, capsys):
                      "--system-dir", str(tmp_path)]) == 1  # fmt: skip
     assert "no systemd units" in capsys.readouterr().err
     assert img.read_bytes() == before
-    assert cli.main(["flash"]) == 1
+    assert cli.main(["flash"]) == 2  # a usage error
     assert "give an image file" in capsys.readouterr().err
 
 
@@ -282,3 +319,145 @@ def test_ssh_flash_unreachable_module(fake_ssh, capsys, monkeypatch):
     assert cli.main(["flash", "--ssh", "bad target;rm", "--daemon", str(daemon),
                      "--system-dir", str(units)]) == 1  # fmt: skip
     assert "USER@HOST" in capsys.readouterr().err
+
+
+def _cfg_with_mode(tmp: Path) -> Path:
+    cfg = tmp / "patterntrackd.json"
+    cfg.write_text(json.dumps({
+        "key_file": "/etc/patterntrack/pairing.key",
+        "camera": {"camera_file": "/etc/patterntrack/camera.json", "width": 640, "height": 360},
+    }))  # fmt: skip
+    return cfg
+
+
+def test_flash_refuses_a_daemon_without_camera_support_unless_asked(tmp_path, capsys):
+    img = make_image(tmp_path)
+    units = write_units(tmp_path / "system")
+    static = fake_daemon(tmp_path / "static", needed=None)
+    nolib = fake_daemon(tmp_path / "nolib", needed=("libc.so.6",))
+    base = ["flash", str(img), "--system-dir", str(units), "--dry-run"]
+    assert cli.main([*base, "--daemon", str(static)]) == 1
+    err = capsys.readouterr().err
+    assert "static program" in err and "no camera support" in err and "--allow-sim-daemon" in err
+    assert cli.main([*base, "--daemon", str(nolib)]) == 1
+    assert "linked without libcamera" in capsys.readouterr().err
+    # Asked for: it still cannot run the camera source.
+    assert cli.main([*base, "--daemon", str(static), "--allow-sim-daemon"]) == 1
+    assert "--source sim:DIR" in capsys.readouterr().err
+    assert cli.main([*base, "--daemon", str(static), "--allow-sim-daemon",
+                     "--source", "sim:/var/lib/patterntrack/sim"]) == 0  # fmt: skip
+    assert "patterntrackd needs: none (static)" in capsys.readouterr().out
+    cam = fake_daemon(tmp_path / "cam")
+    assert cli.main([*base, "--daemon", str(cam)]) == 0
+    assert "patterntrackd needs: libcamera.so.0.7" in capsys.readouterr().out
+
+
+def test_flash_fits_the_camera_model_to_the_daemons_mode(tmp_path, capsys):
+    img = make_image(tmp_path)
+    units = write_units(tmp_path / "system")
+    daemon = fake_daemon(tmp_path / "patterntrackd")
+    cfg = _cfg_with_mode(tmp_path)
+    photos = Camera.module_ir((0.1, -0.05, 0.001, 0.0, 0.01)).scaled(1440, 810)
+    cam = tmp_path / "camera.json"
+    cam.write_text(json.dumps(photos.to_dict()))
+    args = ["flash", str(img), "--daemon", str(daemon), "--system-dir", str(units),
+            "--config", str(cfg), "--camera", str(cam)]  # fmt: skip
+    assert cli.main(args) == 0, capsys.readouterr().err
+    assert "is 1440x810; the daemon streams 640x360: rescaled" in capsys.readouterr().out
+    got = Camera.from_dict(json.loads(DiskImage(img).read_root("/etc/patterntrack/camera.json")))
+    want = Camera.module_ir((0.1, -0.05, 0.001, 0.0, 0.01))
+    assert (got.width, got.height) == (640, 360) and got.dist == want.dist
+    assert np.allclose([got.fx, got.fy, got.cx, got.cy], [want.fx, want.fy, want.cx, want.cy])
+    # Another aspect ratio (another sensor crop): refused, nothing written.
+    cam.write_text(json.dumps(Camera.module_ir().scaled(1456, 1088).to_dict()))
+    before = img.read_bytes()
+    assert cli.main(args) == 1
+    assert "another aspect ratio" in capsys.readouterr().err
+    assert img.read_bytes() == before
+
+
+def test_flash_sets_up_link_user_wifi_hostname_and_an_unpaired_start(tmp_path, capsys):
+    img = make_image(tmp_path)
+    units = write_units(tmp_path / "system")
+    daemon = fake_daemon(tmp_path / "patterntrackd")
+    cfg = _cfg_with_mode(tmp_path)
+    (tmp_path / "pw").write_text("correct horse\n")
+    (tmp_path / "psk").write_text("wifi passphrase\n")
+    (tmp_path / "id.pub").write_text("ssh-ed25519 AAAATEST me@host\n")
+    args = ["flash", str(img), "--daemon", str(daemon), "--system-dir", str(units),
+            "--config", str(cfg), "--link", "udp://myhost.local:9750", "--hostname",
+            "patterntrack", "--user", "pi", "--password-file", str(tmp_path / "pw"),
+            "--ssh-key", str(tmp_path / "id.pub"), "--wifi-country", "GB", "--wifi-ssid",
+            "Home Net", "--wifi-psk-file", str(tmp_path / "psk")]  # fmt: skip
+    assert cli.main(args) == 0, capsys.readouterr().err
+    out = capsys.readouterr().out
+    assert "missing: no --key" in out and "missing: no --camera" in out
+    d = DiskImage(img)
+    drop = d.read_root("/etc/systemd/system/patterntrackd.service.d/flash.conf").decode()
+    assert "ExecStart=\n" in drop
+    assert ("ExecStart=/usr/local/bin/patterntrackd --source libcamera --link "
+            "udp://myhost.local:9750 --config ${PATTERNTRACK_CONFIG}") in drop  # fmt: skip
+    assert "Environment=PATTERNTRACK_CONFIG=/etc/patterntrack/patterntrackd-unpaired.json" in drop
+    assert "EnvironmentFile=-/etc/patterntrack/paired.env" in drop
+    unpaired = json.loads(d.read_root("/etc/patterntrack/patterntrackd-unpaired.json"))
+    assert unpaired["key_file"] == "" and unpaired["camera"]["width"] == 640
+    assert not d.exists("/etc/patterntrack/paired.env")  # no key yet
+    user = d.read_boot("userconf.txt").decode()
+    assert user.startswith("pi:$6$") and "correct horse" not in user
+    assert d.read_boot("ssh") == b""  # a login key enables ssh
+    assert d.read_root("/etc/ssh/authorized_keys.d/pi") == b"ssh-ed25519 AAAATEST me@host\n"
+    assert b"/etc/ssh/authorized_keys.d/%u" in d.read_root(
+        "/etc/ssh/sshd_config.d/patterntrack.conf"
+    )
+    nm = d.read_root(
+        "/etc/NetworkManager/system-connections/patterntrack-wifi.nmconnection"
+    ).decode()
+    assert "ssid=Home Net" in nm and "psk=wifi passphrase" in nm and "key-mgmt=wpa-psk" in nm
+    nm_stat = "stat /etc/NetworkManager/system-connections/patterntrack-wifi.nmconnection"
+    assert "Mode:  0600" in debugfs(img, d.root.start, nm_stat)
+    assert "cfg80211.ieee80211_regdom=GB" in d.read_boot("cmdline.txt").decode()
+    assert d.read_root("/var/lib/systemd/rfkill/platform-3f300000.mmcnr:wlan") == b"0\n"
+    assert d.read_root("/var/lib/systemd/rfkill/platform-soc:bluetooth") == b"0\n"
+    assert d.read_root("/etc/hostname") == b"patterntrack\n"
+    hosts = d.read_root("/etc/hosts").decode()
+    assert "127.0.1.1\tpatterntrack" in hosts and "raspberrypi" not in hosts
+    assert "::1" in hosts
+    # With a key: the key and paired.env, which selects the keyed config.
+    key = tmp_path / "pairing.key"
+    key.write_text("ab" * 32 + "\n")
+    assert cli.main([*args, "--key", str(key)]) == 0
+    assert d.read_root("/etc/patterntrack/paired.env") == (
+        b"PATTERNTRACK_CONFIG=/etc/patterntrack/patterntrackd.json\n"
+    )
+    fsck = subprocess.run(["e2fsck", "-fn", f"{img}?offset={d.root.start}"], capture_output=True)
+    assert fsck.returncode == 0, fsck.stdout.decode()
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--link", "tcp://x:1"], "--link 'tcp://x:1'"),
+        (["--hostname", "Bad_Name"], "--hostname"),
+        (["--wifi-ssid", "x"], "Wi-Fi needs all of"),
+        (["--wifi-country", "gb", "--wifi-ssid", "x", "--wifi-psk-file", "PSK"], "ISO 3166"),
+        (["--user", "pi"], "needs a way to log in"),
+        (["--ssh-key", "KEY"], "need --user"),
+    ],
+)
+def test_flash_refuses_bad_setup_options(tmp_path, capsys, extra, message):
+    img = make_image(tmp_path)
+    (tmp_path / "psk").write_text("long enough\n")
+    (tmp_path / "k.pub").write_text("ssh-ed25519 AAAA x\n")
+    extra = [
+        {"PSK": str(tmp_path / "psk"), "KEY": str(tmp_path / "k.pub")}.get(a, a) for a in extra
+    ]
+    args = ["flash", str(img), "--daemon", str(fake_daemon(tmp_path / "d")),
+            "--system-dir", str(write_units(tmp_path / "system")), *extra]  # fmt: skip
+    assert cli.main(args) == 1
+    assert message in capsys.readouterr().err
+
+
+def test_ssh_flash_refuses_first_boot_options(fake_ssh, capsys):
+    rc = cli.main(["flash", "--ssh", "pi@module.local", "--hostname", "x",
+                   "--daemon", str(fake_daemon(fake_ssh / "d"))])  # fmt: skip
+    assert rc == 2 and "only for an image" in capsys.readouterr().err

@@ -110,7 +110,7 @@ def test_unreachable_or_unknown_module_changes_nothing(tmp_path, capsys, config_
 def test_bad_arguments(tmp_path, capsys):
     assert cli.main(["pair", "--phone", "nokia-3310", "--key-out", "k"]) == 1
     assert "unknown phone model 'nokia-3310'; choose one of" in capsys.readouterr().err
-    assert cli.main(["pair", "--phone", "iphone-13-pro"]) == 1
+    assert cli.main(["pair", "--phone", "iphone-13-pro"]) == 2  # a usage error
     assert "--ssh USER@HOST" in capsys.readouterr().err
     assert cli.main(["pair", "--phone", "iphone-13-pro", "--key-out", "k", "--link", "tcp:x"]) == 1
     assert "use udp://HOST:PORT" in capsys.readouterr().err
@@ -278,6 +278,12 @@ def test_pair_over_ssh_installs_the_key_and_verifies(tmp_path, capsys, monkeypat
     assert calls[0][0] == "scp" and calls[1][0] == "ssh"
     assert "sudo install -D -m 600 -o root -g root" in remote and "/etc/patterntrack/" in remote
     assert "sudo systemctl restart patterntrackd" in remote
+    # ...and selects the keyed config of a flashed module's unit.
+    assert "PATTERNTRACK_CONFIG=/etc/patterntrack/patterntrackd.json" in remote
+    assert "/etc/patterntrack/paired.env" in remote
+    # An app token for the AR app, not the module's key.
+    assert rec["app_token"] and rec["app_token"] not in (rec["key"],)
+    assert f"app token for your AR app: {rec['app_token']}" in out.out
 
     # A module where sudo needs a password: clear message, the pairing stays as it was.
     monkeypatch.setenv("FAKE_SSH_FAIL", "1")

@@ -4,14 +4,21 @@
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import socket
+import ssl
+import subprocess
+import threading
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 from patterntrack_cli import phone_stream as ps
-from patterntrack_cli.pose_server import PoseServer, pose_message, quaternion_xyzw
+from patterntrack_cli.pose_server import PoseServer, pose_message, quaternion_xyzw, tls_context
+from websockets.exceptions import InvalidMessage, InvalidStatus
 from websockets.sync.client import connect
 
 
@@ -130,44 +137,166 @@ def test_phone_port_in_use():
         a.close()
 
 
-def _node_with_websocket() -> list[str] | None:
-    import shutil
-    import subprocess
+EXAMPLES = Path(__file__).resolve().parents[2] / "host-tools" / "examples"
 
-    node = shutil.which("node")
-    if node is None:
-        return None
-    for flags in ([], ["--experimental-websocket"]):
-        probe = subprocess.run(
-            [node, *flags, "-e", "process.exit(typeof WebSocket === 'function' ? 0 : 1)"],
-            capture_output=True,
-        )
-        if probe.returncode == 0:
-            return [node, *flags]
+
+def lan_address() -> str | None:
+    """An address of this machine that is not loopback (clients from it are 'remote')."""
+    for probe in ("10.255.255.255", "192.0.2.1", "203.0.113.1"):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            s.connect((probe, 9))  # no datagram is sent: this only picks a route
+            addr = s.getsockname()[0]
+        except OSError:
+            continue
+        finally:
+            s.close()
+        if not addr.startswith("127."):
+            return addr
     return None
 
 
-def test_javascript_example_client_prints_poses():
-    import subprocess
-    from pathlib import Path
+def self_signed(tmp: Path, ips: list[str]) -> tuple[Path, Path]:
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is not installed")
+    cert, key = tmp / "cert.pem", tmp / "key.pem"
+    san = ",".join(f"IP:{ip}" for ip in ips)
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "ec", "-pkeyopt",
+                    "ec_paramgen_curve:prime256v1", "-nodes", "-days", "2", "-subj",
+                    "/CN=patterntrack test", "-addext", f"subjectAltName={san}",
+                    "-keyout", str(key), "-out", str(cert)], check=True,
+                   capture_output=True)  # fmt: skip
+    return cert, key
 
-    node = _node_with_websocket()
-    if node is None:
-        pytest.skip("no Node.js with WebSocket on this machine")
-    client = Path(__file__).resolve().parents[2] / "host-tools" / "examples" / "pose_client.mjs"
+
+def test_poses_name_their_frame_and_the_hello_follows_them():
     with PoseServer(port=0) as server:
-        proc = subprocess.Popen(
-            [*node, str(client), server.url], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-            text=True,
-        )  # fmt: skip
+        with connect(server.url, open_timeout=5) as ws:
+            hello = json.loads(ws.recv(timeout=5))
+            assert hello["frame"] == "module_ir" and hello["version"] == 2
+            server.publish(pose_message("p", "m", 1.0, np.eye(3), [0, 0, 1], 0.5))
+            server.publish(pose_message("p", "m", 2.0, np.eye(3), [0, 0, 1], 0.5,
+                                        frame="phone_world"))  # fmt: skip
+            frames = [json.loads(ws.recv(timeout=5))["frame"] for _ in range(2)]
+        assert frames == ["module_ir", "phone_world"]
+        with connect(server.url, open_timeout=5) as ws:
+            assert json.loads(ws.recv(timeout=5))["frame"] == "phone_world"
+            assert json.loads(ws.recv(timeout=5))["frame"] == "phone_world"  # latest pose
+
+
+def test_lan_clients_need_tls_and_an_app_token(tmp_path):
+    lan = lan_address()
+    if lan is None:
+        pytest.skip("this machine has no non-loopback IPv4 address")
+    cert, key = self_signed(tmp_path, ["127.0.0.1", lan])
+    ctx = ssl.create_default_context(cafile=str(cert))
+    with PoseServer("0.0.0.0", 0, tls_context(cert, key), {"app-token-1"}) as server:
+        # From this machine (loopback): no token needed, but TLS.
+        with connect(f"wss://127.0.0.1:{server.port}", ssl=ctx, open_timeout=5) as ws:
+            assert json.loads(ws.recv(timeout=5))["type"] == "hello"
+        # From the LAN address: refused without the token or with a wrong one...
+        for path in ("/", "/?token=wrong"):
+            with pytest.raises(InvalidStatus) as e:
+                connect(f"wss://{lan}:{server.port}{path}", ssl=ctx, open_timeout=5)
+            assert e.value.response.status_code == 401
+        # ...let in with it (query or bearer header).
+        with connect(f"wss://{lan}:{server.port}/?token=app-token-1", ssl=ctx,
+                     open_timeout=5) as ws:  # fmt: skip
+            assert json.loads(ws.recv(timeout=5))["type"] == "hello"
+        with connect(f"wss://{lan}:{server.port}/", ssl=ctx, open_timeout=5,
+                     additional_headers={"Authorization": "Bearer app-token-1"}) as ws:  # fmt: skip
+            assert json.loads(ws.recv(timeout=5))["type"] == "hello"
+        assert server.refused == 2
+        # Plain ws:// to a TLS server fails.
+        with pytest.raises((OSError, InvalidMessage, TimeoutError)):
+            connect(f"ws://127.0.0.1:{server.port}", open_timeout=3)
+
+
+def test_track_refuses_a_lan_bind_without_tls(tmp_path, monkeypatch, capsys):
+    from patterntrack_cli import cli, pairing_store
+
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "cfg"))
+    pairing_store.save({"module_id": "00000000c0ffee01", "link": "udp://127.0.0.1:1",
+                        "key": "00" * 32, "app_token": "t"})  # fmt: skip
+    assert cli.main(["track", "--host", "0.0.0.0", "--no-phone", "--duration", "0.1"]) == 2
+    assert "--tls-cert" in capsys.readouterr().err
+    assert cli.main(["track", "--host", "0.0.0.0", "--tls-cert", "c.pem", "--no-phone"]) == 2
+    assert "both --tls-cert and --tls-key" in capsys.readouterr().err
+    assert cli.main(["track", "--host", "0.0.0.0", "--tls-cert", str(tmp_path / "no.pem"),
+                     "--tls-key", str(tmp_path / "no.pem"), "--no-phone"]) == 1  # fmt: skip
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_node_example_client_runs_on_plain_node_over_wss_with_a_token(tmp_path):
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("Node.js is not installed")
+    lan = lan_address()
+    host = lan or "127.0.0.1"
+    cert, key = self_signed(tmp_path, ["127.0.0.1", host])
+    env = dict(os.environ, NODE_EXTRA_CA_CERTS=str(cert))
+    with PoseServer("0.0.0.0", 0, tls_context(cert, key), {"tok"}) as server:
+        url = f"wss://{host}:{server.port}/?token=tok"
+        # `node pose_client.mjs` as the README says: on Node 20 it restarts itself with
+        # --experimental-websocket.
+        proc = subprocess.Popen([node, str(EXAMPLES / "pose_client.mjs"), url, "--poses", "2"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env=env)  # fmt: skip
         try:
-            deadline = time.monotonic() + 10
-            while server.clients == 0 and time.monotonic() < deadline:
-                time.sleep(0.02)
-            assert server.clients == 1
+            deadline = time.monotonic() + 20
+            while server.clients == 0 and time.monotonic() < deadline and proc.poll() is None:
+                time.sleep(0.05)
+            assert server.clients == 1, proc.stderr.read() if proc.poll() is not None else ""
             server.publish(pose_message("peer-7", "pt-1", 5.0, np.eye(3), [0.1, 0.2, 0.3], 0.8))
-            line = proc.stdout.readline()
+            server.publish(pose_message("peer-7", "pt-1", 5.1, np.eye(3), [0.1, 0.2, 0.4], 0.8,
+                                        frame="phone_world"))  # fmt: skip
+            out, err = proc.communicate(timeout=20)
         finally:
-            proc.terminate()
-            proc.communicate(timeout=5)
-    assert line.startswith("peer-7 [module_ir]") and "p=(0.100, 0.200, 0.300)" in line
+            if proc.poll() is None:
+                proc.kill()
+    assert proc.returncode == 0, err
+    lines = out.splitlines()
+    assert lines[0].startswith("peer-7 [module_ir]") and "p=(0.100, 0.200, 0.300)" in lines[0]
+    assert lines[1].startswith("peer-7 [phone_world]")
+
+
+def _chromium() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        if shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def test_pose_page_in_headless_chromium(tmp_path):
+    chromium = _chromium()
+    if chromium is None:
+        pytest.skip("chromium is not installed (Debian package chromium, scripts/deps/apt.txt)")
+    with PoseServer("127.0.0.1", 0) as server:
+        stop = threading.Event()
+
+        def feed():  # a peer's poses, until the page has been read
+            peer, i = "00000000c0ffee01/slot1", 0
+            while not stop.is_set():
+                msg = pose_message(peer, peer[:16], float(i), np.eye(3), [0.25, -0.5, 1.5], 0.9)
+                server.publish(msg)
+                i += 1
+                time.sleep(0.1)
+
+        th = threading.Thread(target=feed, daemon=True)
+        th.start()
+        try:
+            p = subprocess.run(
+                [chromium, "--headless", "--no-sandbox", "--disable-gpu",
+                 "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync", "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}",
+                 "--virtual-time-budget=5000", "--dump-dom", f"http://127.0.0.1:{server.port}/"],
+                capture_output=True, text=True, timeout=120,
+            )  # fmt: skip
+        finally:
+            stop.set()
+            th.join(5)
+    dom = p.stdout
+    assert "PatternTrack peer poses" in dom, p.stderr[-2000:]
+    # The page converted the pose to WebXR axes (y and z flipped) and named its frame.
+    assert 'data-peer="00000000c0ffee01/slot1"' in dom, dom[-2000:]
+    assert "<td>module_ir</td>" in dom and "0.250, 0.500, -1.500" in dom

@@ -16,7 +16,7 @@ import patterntrack as pt
 import pytest
 from fake_module import UdpFakeModule, peer_dots
 from patterntrack_cli import cli, pairing_store
-from patterntrack_cli.session import DotLogSource
+from patterntrack_cli.recordings import DotLog
 from websockets.sync.client import connect
 
 MID = 0x00000000C0FFEE01
@@ -60,7 +60,7 @@ def test_record_live_dot_frames_and_read_them_back(tmp_path, capsys):
     finally:
         mod.stop()
     assert "recorded 10 dot frames" in capsys.readouterr().out
-    frames = list(DotLogSource(out))
+    frames = list(DotLog(out))
     assert len(frames) == 10
     px, pts = mod.frames[0]
     assert all(f.module_id == MID and f.slot == 1 for f in frames)
@@ -133,9 +133,12 @@ def test_track_serves_poses_in_the_phone_world(tmp_path, capsys):
         phone.close()
         th.join(5)
     assert rc == 0, capsys.readouterr().err
-    assert got and got[0]["type"] == "hello" and got[0]["frame"] == "phone_world"
+    assert got and got[0]["type"] == "hello"
     poses = [m for m in got if m["type"] == "pose"]
     assert poses, got
+    # Every pose names its frame: the IR frame until the phone's world pose is known.
+    assert all(p["frame"] in ("module_ir", "phone_world") for p in poses)
+    assert poses[-1]["frame"] == "phone_world"
     # Device position = world offset + IR offset + projector pose - projector extrinsic.
     dev = json.loads(pt.data_path("devices.json").read_text())["devices"]["iphone-13-pro"]
     R, t = mod.truth
@@ -158,12 +161,12 @@ def test_record_a_capture_folder_with_the_real_daemon(tmp_path, capsys):
     assert cli.main(["record", "--capture", str(folder), "-o", str(out),
                      "--daemon", str(daemon)]) == 0  # fmt: skip
     assert "recorded 3 dot frames" in capsys.readouterr().out
-    frames = list(DotLogSource(out))
+    frames = list(DotLog(out))
     assert len(frames) == 3 and all(len(f.points) > 20 for f in frames)
     if hasattr(pt, "Tracker"):
         assert cli.main(["replay", str(folder), "--speed", "full", "--daemon", str(daemon)]) == 0
         text = capsys.readouterr().out
-        assert "replayed 3 frames" in text and "position error vs truth" in text
+        assert "replayed 3 of 3 frames" in text and "position error vs truth" in text
 
 
 @needs_tracker
