@@ -231,9 +231,10 @@ open(os.path.join(control, "target"), "w").write(target)
 def restart(m):  # like systemctl: returns once the unit has been started again
     req = os.path.join(control, "restart-" + m.group(1))
     return f"touch {req} && while [ -e {req} ]; do sleep 0.05; done"
+remote = rooted(remote)
 remote = re.sub(r"sudo systemctl restart (\S+)", restart, remote)
 remote = remote.replace("sudo ", "").replace("-o root -g root ", "")
-sys.exit(subprocess.run(["sh", "-c", rooted(remote)]).returncode)
+sys.exit(subprocess.run(["sh", "-c", remote]).returncode)
 """
 
 
@@ -242,7 +243,7 @@ def _fake_ssh(tmp: Path, root: Path, control: Path) -> dict[str, str]:
     bindir.mkdir()
     for name in ("ssh", "scp"):
         p = bindir / name
-        p.write_text(FAKE_SSH.format(python=sys.executable))
+        p.write_text(FAKE_SSH.replace("{python}", sys.executable, 1))
         p.chmod(0o755)
     (root / "tmp").mkdir(exist_ok=True)
     return {"PATH": f"{bindir}{os.pathsep}{os.environ['PATH']}", "FAKE_ROOT": str(root),
@@ -348,4 +349,5 @@ def test_flash_boot_pair_and_track_with_the_readmes_commands(tmp_path, capsys, m
     finally:
         stop.set()
         boot.shutdown()
-    print("\n".join(boot.log))
+    mounts = "private /var/lib" if boot.private_mounts else "no private mounts"
+    print("\n".join(boot.log) + f"\n({mounts}) {m.group(0)}")
