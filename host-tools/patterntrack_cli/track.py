@@ -11,7 +11,14 @@ from .live import open_sources, paired_records
 from .module_link import LinkError
 from .phone_stream import DEFAULT_PORT, PhoneStream, PhoneStreamError
 from .session import PoseLoop, SessionError, se3
-from .track_common import Printer, add_output_options, peer_model, publish, start_server
+from .track_common import (
+    Printer,
+    add_output_options,
+    check_server_options,
+    peer_model,
+    publish,
+    start_server,
+)
 
 
 def register(sub) -> None:
@@ -50,6 +57,8 @@ def _surface_message(n: np.ndarray, d: float, surface_id: int):
 
 def run(args) -> int:
     model, T_dp = peer_model(args.peer_phone)
+    if not args.no_serve:
+        check_server_options(args)
     recs = paired_records(args.module)
     T_phone_ir = {}
     for r in recs:

@@ -71,9 +71,8 @@ def app_tokens() -> set[str]:
     return {r["app_token"] for r in store.list_records() if r.get("app_token")}
 
 
-def start_server(args) -> PoseServer:
-    """The pose server as the options ask, refusing a LAN bind without TLS (unless
-    --insecure-lan): loopback clients need nothing, others an app token."""
+def check_server_options(args) -> None:
+    """Refuse a LAN bind without TLS (unless --insecure-lan) before anything is opened."""
     if (args.tls_cert is None) != (args.tls_key is None):
         raise UsageError("give both --tls-cert and --tls-key")
     local = is_loopback(args.host)
@@ -83,6 +82,13 @@ def start_server(args) -> PoseServer:
             "--tls-cert CERT.pem --tls-key KEY.pem (or pass --insecure-lan to send poses "
             "and app tokens in the clear)"
         )
+
+
+def start_server(args) -> PoseServer:
+    """The pose server as the options ask: loopback clients need nothing, others an
+    app token."""
+    check_server_options(args)
+    local = is_loopback(args.host)
     tls = None
     if args.tls_cert is not None:
         try:
