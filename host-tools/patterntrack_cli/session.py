@@ -1,12 +1,10 @@
-"""Dot-frame sources and the pose loop shared by `track`, `record` and `replay`.
+"""Dot frames and the pose loop shared by `track`, `record` and `replay`.
 
 Sources yield `Dots`: one module frame's dots with a timestamp.
   - `live_dots`: live modules on a link through the SDK's host path
     (`patterntrack.links.ModuleHost`: time sync, signed messages), clock-synced;
-  - `DotLogSource`: a dot log file (`.ptlog`): wire messages back to back, exactly the
-    stream-link format (sdk/wire/PROTOCOL.md), so a serial capture is a dot log too;
-  - `CaptureSource`: a capture folder run through the real `patterntrackd`
-    (`--source file:DIR --link jsonl:-`), which detects and lifts the dots.
+  - recorded sessions (dot logs, capture folders through the real `patterntrackd`):
+    `recordings.py`, which also counts what a recording lost.
 
 `PoseLoop` feeds each frame's lifted points to one `patterntrack.Tracker` per
 (module, slot): a slot is one peer's emitter time slot. A pose estimate is the
@@ -63,35 +61,6 @@ def frame_dots(frame, t: float, raw: bytes = b"") -> Dots:
 # ----------------------------------------------------------------------------- sources
 
 
-class DotLogSource:
-    """Dot frames of a dot log, timed by each module's exposure clock."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        try:
-            self.data = path.read_bytes()
-        except OSError as e:
-            raise SessionError(f"cannot read dot log {path}: {e.strerror}") from None
-        self.crc_errors = 0
-
-    def __iter__(self) -> Iterator[Dots]:
-        d = wire.Deframer()
-        found = False
-        for i in range(0, len(self.data), 65536):
-            for msg_bytes in d.feed(self.data[i : i + 65536]):
-                err, msg = wire.try_decode(msg_bytes)
-                if msg is None or msg.type != wire.MsgType.DOT_FRAME:
-                    continue
-                found = True
-                f = msg.payload
-                yield frame_dots(f, f.exposure_start_ns * 1e-9, bytes(msg_bytes))
-        self.crc_errors = d.crc_errors
-        if not found:
-            raise SessionError(
-                f"{self.path} holds no dot frames: is it a dot log from `patterntrack record`?"
-            )
-
-
 def find_native_daemon() -> Path:
     import platform
 
@@ -111,55 +80,6 @@ def find_native_daemon() -> Path:
         "patterntrackd (built for this machine) not found under build/: run "
         "`scripts/build.sh release`, or pass --daemon PATH"
     )
-
-
-class CaptureSource:
-    """A capture folder's frames through the real firmware pipeline (detector, lifter)."""
-
-    def __init__(self, folder: Path, daemon: Path | None = None, module_id: int = 0xCAB7):
-        if not (folder / "camera.json").is_file() or not (folder / "frames").is_dir():
-            raise SessionError(
-                f"{folder} is not a capture folder (needs camera.json and frames/); "
-                "make one with `patterntrack simulate` or `patterntrack record`"
-            )
-        self.folder = folder
-        self.daemon = daemon or find_native_daemon()
-        self.module_id = module_id
-        self.stderr = ""
-
-    def __iter__(self) -> Iterator[Dots]:
-        import tempfile
-
-        with tempfile.TemporaryDirectory() as tmp:
-            cfg = Path(tmp) / "daemon.json"
-            cfg.write_text(json.dumps({"module_id": self.module_id, "file": {"fps": 0}}))
-            cmd = [str(self.daemon), "--source", f"file:{self.folder}", "--link", "jsonl:-",
-                   "--config", str(cfg)]  # fmt: skip
-            proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            try:
-                assert proc.stdout is not None
-                for line in proc.stdout:
-                    try:
-                        j = json.loads(line)
-                    except ValueError:
-                        continue
-                    if j.get("type") != "dot_frame":
-                        continue
-                    lifted = [d for d in j["dots"] if d.get("point") is not None]
-                    yield Dots(
-                        int(j["module_id"]), int(j["sequence"]), int(j["slot"]),
-                        j["exposure_start_ns"] * 1e-9,
-                        np.asarray([d["point"] for d in lifted], float).reshape(-1, 3),
-                        len(j["dots"]), int(j["flags"]),
-                        np.asarray([[d["u"], d["v"]] for d in lifted], float).reshape(-1, 2),
-                    )  # fmt: skip
-            finally:
-                proc.stdout.close()
-                rc = proc.wait()
-                self.stderr = proc.stderr.read() if proc.stderr else ""
-            if rc != 0:
-                last = (self.stderr.strip().splitlines() or [f"exit {rc}"])[-1]
-                raise SessionError(f"patterntrackd could not replay {self.folder}: {last}")
 
 
 def live_dots(host, timeout: float, sync_period_s: float = 1.0) -> Iterator[Dots]:

@@ -11,7 +11,14 @@ from .live import open_sources, paired_records
 from .module_link import LinkError
 from .phone_stream import DEFAULT_PORT, PhoneStream, PhoneStreamError
 from .session import PoseLoop, SessionError, live_dots, se3
-from .track_common import Printer, add_output_options, peer_model, publish, start_server
+from .track_common import (
+    Printer,
+    add_output_options,
+    check_server_options,
+    peer_model,
+    publish,
+    start_server,
+)
 
 
 def register(sub) -> None:
@@ -50,6 +57,8 @@ def _surface_message(n: np.ndarray, d: float, surface_id: int):
 
 def run(args) -> int:
     model, T_dp = peer_model(args.peer_phone)
+    if not args.no_serve:
+        check_server_options(args)
     recs = paired_records(args.module)
     T_phone_ir = {}
     for r in recs:
@@ -62,8 +71,7 @@ def run(args) -> int:
         except PhoneStreamError as e:
             raise CommandError(str(e)) from e
     sources = open_sources(recs, args.link)
-    frame = "phone_world" if phone is not None and T_phone_ir else "module_ir"
-    server = None if args.no_serve else start_server(args, frame)
+    server = None if args.no_serve else start_server(args)
     loop = PoseLoop(model, T_dp, T_phone_ir)
     show = Printer(args.print_rate)
     mono_to_unix = time.time() - time.monotonic()
