@@ -16,8 +16,6 @@ AR world: T_world_device = T_world_phone T_phone_ir T_ir_device.
 
 from __future__ import annotations
 
-import json
-import subprocess
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
