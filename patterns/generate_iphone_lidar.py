@@ -32,9 +32,15 @@ PARAMETERS = {
     "sphere_scale": 0.0635,  # pitch unit to unit-sphere coordinate
 }
 
-# The emission phase the pose pipeline uses: four rows of every minigrid, making
-# a regular 4 x 4 grid per minigrid (144 dots, 81 unit squares).
-PHASE_ROWS = [2, 6, 10, 14]
+# The emitter shows its lattice in four phases, one group of rows r mod 4 of every
+# minigrid each (144 dots, a regular 4 x 4 grid per minigrid, 81 unit squares).
+PHASE_COUNT = 4
+# The phase the published pipeline uses, the default of from_file().
+DEFAULT_PHASE_ROWS = [2, 6, 10, 14]
+
+
+def phase_name(rows: list[int]) -> str:
+    return "rows-" + "-".join(str(r) for r in rows)
 
 
 def plane_point(mx: int, my: int, r: int, c: int) -> tuple[float, float]:
@@ -49,6 +55,12 @@ def unit_ray(x: float, y: float) -> list[float]:
     X, Y = s * x, s * y
     Z = math.sqrt(1.0 - X * X - Y * Y)
     return [X, Y, Z]
+
+
+SQUARES_WINDING = (
+    "top-left, top-right, bottom-right, bottom-left (clockwise as seen from the emitter, "
+    "x right, y down)"
+)
 
 
 def build_model() -> dict:
@@ -67,53 +79,71 @@ def build_model() -> dict:
                             "minigrid": [mx, my],
                             "row": r,
                             "col": c,
+                            "phase": r % PHASE_COUNT,
                             "plane": [round(x, 12), round(y, 12)],
                             "ray": [round(v, 15) for v in unit_ray(x, y)],
                         }
                     )
 
-    phase_ids = [
-        index[(mx, my, r, c)]
-        for my in p["minigrids"]
-        for mx in p["minigrids"]
-        for r in PHASE_ROWS
-        for c in range(p["cols"])
-    ]
-    phase_pos = {lattice_id: k for k, lattice_id in enumerate(phase_ids)}
-    squares = []
-    for my in p["minigrids"]:
-        for mx in p["minigrids"]:
-            for i in range(len(PHASE_ROWS) - 1):
-                for c in range(p["cols"] - 1):
-                    top, bottom = PHASE_ROWS[i], PHASE_ROWS[i + 1]
-                    corners = [
-                        (mx, my, top, c),
-                        (mx, my, top, c + 1),
-                        (mx, my, bottom, c + 1),
-                        (mx, my, bottom, c),
-                    ]
-                    squares.append([phase_pos[index[k]] for k in corners])
-
+    phases = []
+    all_squares = []
+    for k in range(PHASE_COUNT):
+        rows = list(range(k, p["rows"], PHASE_COUNT))
+        phase_ids = [
+            index[(mx, my, r, c)]
+            for my in p["minigrids"]
+            for mx in p["minigrids"]
+            for r in rows
+            for c in range(p["cols"])
+        ]
+        phase_pos = {lattice_id: i for i, lattice_id in enumerate(phase_ids)}
+        squares = []
+        for my in p["minigrids"]:
+            for mx in p["minigrids"]:
+                for i in range(len(rows) - 1):
+                    for c in range(p["cols"] - 1):
+                        top, bottom = rows[i], rows[i + 1]
+                        corners = [
+                            (mx, my, top, c),
+                            (mx, my, top, c + 1),
+                            (mx, my, bottom, c + 1),
+                            (mx, my, bottom, c),
+                        ]
+                        squares.append([phase_pos[index[key]] for key in corners])
+                        all_squares.append([index[key] for key in corners])
+        phases.append(
+            {
+                "name": phase_name(rows),
+                "index": k,
+                "rows": rows,
+                "lattice_ids": phase_ids,
+                "grid_shape": [4, 4],
+                "squares_winding": SQUARES_WINDING,
+                "squares": squares,
+            }
+        )
+    # The whole lattice (a capture that integrates all four phases): lattice order, so
+    # squares index the lattice directly.
+    phases.append(
+        {
+            "name": "all",
+            "index": None,
+            "lattice_ids": list(range(len(lattice))),
+            "squares_winding": SQUARES_WINDING,
+            "squares": all_squares,
+        }
+    )
     return {
-        "format": "patterntrack-pattern/1",
+        "format": "patterntrack-pattern/2",
         "name": "iphone-lidar",
         "description": "Apple rear LiDAR (iPhone 12 Pro and later Pro, iPad Pro): 940 nm, 576-dot "
         "lattice of nine 4 x 16 minigrids, shown in four phases of 144 dots.",
         "source": "PatternTrack (CHI '25) published reverse-engineered model; approximate",
         "frame": "emitter frame: x right, y down, z forward; rays are unit vectors",
-        "parameters": {**p, "phase_rows": PHASE_ROWS},
+        "parameters": {**p, "phase_count": PHASE_COUNT},
         "lattice": lattice,
-        "phases": [
-            {
-                "name": "rows-2-6-10-14",
-                "lattice_ids": phase_ids,
-                "grid_shape": [4, 4],
-                "squares_winding": "top-left, top-right, bottom-right, bottom-left "
-                "(clockwise as seen from the emitter, x right, y down)",
-                "squares": squares,
-            }
-        ],
-        "default_phase": "rows-2-6-10-14",
+        "phases": phases,
+        "default_phase": phase_name(DEFAULT_PHASE_ROWS),
     }
 
 
@@ -130,8 +160,8 @@ def main() -> None:
     args.out.write_text(json.dumps(model, indent=1) + "\n")
     print(
         f"wrote {args.out}: {len(model['lattice'])} lattice dots, "
-        f"{len(model['phases'][0]['lattice_ids'])} phase dots, "
-        f"{len(model['phases'][0]['squares'])} squares"
+        f"{len(model['phases']) - 1} phases of {len(model['phases'][0]['lattice_ids'])} dots "
+        f"and {len(model['phases'][0]['squares'])} squares each"
     )
 
 

@@ -10,6 +10,13 @@ The bench adds only the measurement model on top of the simulator's geometry:
 - stray points (reflections, other dots): Poisson, default mean 3 per frame, on
   the surface inside the viewer's image.
 
+The peer's emitter shows the dots of the phases --phases names (default: the
+model's default phase, one phase per frame; 'all': the whole lattice; 'cycle': the
+phases a 60 Hz emitter lights during each frame's exposure, sim.emitter_timing),
+optionally with its geometry --emitter-error away from the SDK's model
+(sim.emitter_geometry). The SDK estimates with the built-in model (the whole
+lattice) unless --model-phase names one phase.
+
 Frames with at least 12 visible peer dots count. A frame's pose is good when it
 is within 10 cm and 5 deg of the truth. Times are the C++ solver's CPU time per
 call on the calling thread (one core; robust to other load on the machine),
@@ -57,6 +64,28 @@ def register(sub) -> None:
         metavar="KEY=VALUE",
         help="estimator option for the single-frame search (repeatable), "
         "e.g. thorough_max_squares=48",
+    )
+    p.add_argument(
+        "--phases",
+        default="default",
+        help="phases the emitter shows per frame: 'default' (the model's default phase), "
+        "an index 0-3, a mix such as '0+1', 'all' (the whole lattice) or 'cycle' (its timing)",
+    )
+    p.add_argument(
+        "--emitter-error",
+        default="0,0",
+        metavar="STRUCT,RANDOM",
+        help="emitter geometry away from the SDK's model, mrad RMS: structured (minigrid "
+        "turns and gaps), random per dot (default 0,0)",
+    )
+    p.add_argument("--model-phase", default="all", help="selection the SDK estimates with")
+    p.add_argument("--cycle-hz", type=float, default=60.0, help="'cycle': emitter cycle, Hz")
+    p.add_argument(
+        "--phases-per-cycle", type=int, default=1, help="'cycle': 1 or 4 emissions per cycle"
+    )
+    p.add_argument("--exposure-ms", type=float, default=1.0, help="'cycle': exposure per frame, ms")
+    p.add_argument(
+        "--timing-label", action="store_true", help="'cycle': pass the tracker the timing label"
     )
     p.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     p.set_defaults(func=run)
@@ -120,10 +149,38 @@ class _Measure:
         return pts[order], ids[order]
 
 
+class _RayModel:
+    """The dots an emitter lights in one frame (a subset of the lattice's rays)."""
+
+    def __init__(self, rays: np.ndarray) -> None:
+        self.rays = rays
+
+
+def _phase_spec(spec: str, lattice) -> list[int] | None:
+    """Phases of a fixed --phases value (None: 'cycle')."""
+    if spec == "cycle":
+        return None
+    if spec == "default":
+        return list(lattice.select(lattice.default_phase).phase_indices)
+    if spec == "all":
+        return list(lattice.lattice_phase_indices)
+    try:
+        phases = sorted({int(k) for k in spec.split("+")})
+    except ValueError:
+        raise CommandError(
+            f"--phases: expected default, all, cycle or e.g. 0+1, got {spec!r}"
+        ) from None
+    if not set(phases) <= set(lattice.lattice_phase_indices):
+        raise CommandError(f"--phases: the model has phases {lattice.lattice_phase_indices}")
+    return phases
+
+
 def run(args) -> int:
+    import zlib
+
     import patterntrack as pt
     from patterntrack._core import refine_pose_with_matches
-    from patterntrack.sim import geometry, render, scenes, study
+    from patterntrack.sim import emitter_geometry, emitter_timing, geometry, render, scenes, study
 
     if args.frames < 1:
         raise CommandError("--frames must be >= 1")
@@ -142,11 +199,24 @@ def run(args) -> int:
             raise CommandError(f"--option must be KEY=NUMBER, got {kv!r}") from None
         if not sep:
             raise CommandError(f"--option must be KEY=NUMBER, got {kv!r}")
-    model = pt.PatternModel.builtin("iphone-lidar")
+    lattice = pt.PatternModel.builtin("iphone-lidar", "all")
     try:
+        model = pt.PatternModel.builtin("iphone-lidar", args.model_phase)
         pt.estimate_pose(np.array([[0.0, 0.0, 1.0]] * 5), model, est_opts or None)
     except ValueError as e:
         raise CommandError(str(e)) from None
+    fixed_phases = _phase_spec(args.phases, lattice)
+    try:
+        err_struct, err_random = (float(v) for v in args.emitter_error.split(","))
+    except ValueError:
+        raise CommandError("--emitter-error must be STRUCT,RANDOM in mrad") from None
+    # Model dot id of each lattice dot (-1: not in the SDK's selection).
+    to_model = -np.ones(len(lattice), dtype=np.int64)
+    to_model[np.asarray(model.grid_index)[:, 0]] = np.arange(len(model))
+    lattice_phase = np.asarray(lattice.phase_index)
+    timing = emitter_timing.EmitterTiming(
+        cycle_hz=args.cycle_hz, phases_per_cycle=args.phases_per_cycle
+    )
     opts = scenes.SceneOptions(occluder=not args.no_occluder)
     camera = opts.camera()
     sensor = render.Sensor()
@@ -160,24 +230,60 @@ def run(args) -> int:
     fail_kinds = {"twin": 0, "shift": 0, "far": 0, "none": 0}
     eligible, frames_total = 0, 0
     per_cell = []
+    resolve_s, phase_shown = [], {}
+    trk_ae_resolved = []
     t_start = time.perf_counter()
     for cell in cells:
         scene = scenes.scene_by_name("study:" + cell.key)
         tracker = pt.Tracker(model)
         c_elig = c_good = c_tgood = 0
+        cell_rng = np.random.default_rng([args.seed, 23, zlib.crc32(cell.key.encode())])
+        rays = np.asarray(lattice.rays)
+        if err_struct > 0 or err_random > 0:
+            rays = emitter_geometry.real_emitter_rays(lattice, cell_rng, err_struct, err_random)
+        # The emitter free-runs: its clock starts anywhere against the camera's.
+        clock = float(cell_rng.uniform(0.0, 4.0 / args.cycle_hz))
+        resolved_at, t_first = None, None
         for sf in scene.frames(args.frames, args.seed, opts, sensor):
             frames_total += 1
             proj = sf.projectors[0]
             T_vw = sf.T_world_viewer.inverse()
             T_vp = T_vw @ proj.T_world_projector
+            label = None
+            if fixed_phases is None:
+                start = sf.time_s + clock
+                shown = emitter_timing.visible_phases(
+                    timing.weights(start, 1e-3 * args.exposure_ms)
+                )
+                emission = timing.label(start, 1e-3 * args.exposure_ms)
+                if args.timing_label and emission is not None:
+                    label = (0, emission)
+            else:
+                shown = fixed_phases
+            key = "+".join(map(str, shown)) or "none"
+            phase_shown[key] = phase_shown.get(key, 0) + 1
+            lit = np.flatnonzero(np.isin(lattice_phase, shown) & (to_model >= 0))
             vis = geometry.visible_dots(
-                model, proj.T_world_projector, sf.surface, sf.T_world_viewer, camera, sf.occluders
+                _RayModel(rays[lit]),
+                proj.T_world_projector,
+                sf.surface,
+                sf.T_world_viewer,
+                camera,
+                sf.occluders,
             )
+            vis.ids = to_model[lit[vis.ids]]
             plane_n = T_vw.R @ sf.surface.normal
             plane_d = float(plane_n @ T_vw.apply(sf.surface.center))
             pts, ids = measure(vis, (plane_n, plane_d))
             ts = sf.time_s
-            trk_est = tracker.update(pts, ts) if len(pts) else None
+            trk_est = tracker.update(pts, ts, label) if len(pts) else None
+            if t_first is None:
+                t_first = ts
+            if trk_est is not None and trk_est.ok:
+                if tracker.phase_resolved and resolved_at is None:
+                    resolved_at = ts
+                elif not tracker.phase_resolved:
+                    resolved_at = None
             if len(vis) < args.min_dots:
                 continue
             eligible += 1
@@ -210,6 +316,8 @@ def run(args) -> int:
                     ae = _angle_deg(trk_est.R, T_vp.R)
                     trk_pe.append(pe)
                     trk_ae.append(ae)
+                    if resolved_at is not None:
+                        trk_ae_resolved.append(ae)
                     good = pe < 0.10 and ae < 5.0
                     trk_good += good
                     c_tgood += good
@@ -217,6 +325,8 @@ def run(args) -> int:
             ls_pe.append(float(np.linalg.norm(t_ls - T_vp.t)))
             ls_ae.append(_angle_deg(R_ls, T_vp.R))
         per_cell.append((cell.key, c_elig, c_good, c_tgood))
+        if t_first is not None:
+            resolve_s.append(math.inf if resolved_at is None else resolved_at - t_first)
     wall = time.perf_counter() - t_start
 
     def pct(a, b):
@@ -249,6 +359,10 @@ def run(args) -> int:
             "wrong": _stats(amb_wrong)["median"],
         },
         "full_misses": fail_kinds,
+        "phases_shown": phase_shown,
+        "phase_resolved_pct": pct(sum(np.isfinite(resolve_s)), len(resolve_s)),
+        "phase_resolve_s": _stats([v for v in resolve_s if np.isfinite(v)]),
+        "tracker_angle_deg_resolved": _stats(trk_ae_resolved),
         "wall_s": wall,
     }
 
@@ -262,10 +376,17 @@ def run(args) -> int:
 
     occ = "off" if args.no_occluder else "on (cup + hand)"
     print(
-        f"patterntrack bench: {len(cells)} study cells x {args.frames} frames, seed {args.seed}; "
+        f"patterntrack bench (simulator): {len(cells)} study cells x {args.frames} frames, "
+        f"seed {args.seed}; "
         f"noise {args.pixel_noise:g} px + depth {1e3 * args.depth_noise:g} mm + "
         f"{100 * args.depth_noise_rel:g} % of range; outliers ~{args.outliers:g}/frame; "
         f"occluder {occ}; any roll"
+    )
+    print(
+        f"emitter: phases {args.phases} (frames showing "
+        + ", ".join(f"{k}: {v}" for k, v in sorted(phase_shown.items()))
+        + f"), geometry {err_struct:g} mrad structured + {err_random:g} mrad random RMS off "
+        f"the model; SDK model {model.phase} ({len(model)} dots)"
     )
     print(f"frames with >= {args.min_dots} visible dots: {eligible} of {frames_total}")
     f, t = res["full"], res["tracker"]
@@ -290,6 +411,14 @@ def run(args) -> int:
         f"{1e3 * t['time_tracked_s']['p95']:.3f}); all tracker frames median "
         f"{1e3 * t['time_all_s']['median']:.3f} ms, mean {1e3 * t['time_all_s']['mean']:.3f} ms"
     )
+    if lattice_phase.size and len(model.phase_indices) > 1:
+        r = res["phase_resolve_s"]
+        a = res["tracker_angle_deg_resolved"]
+        print(
+            f"  absolute phase resolved in {res['phase_resolved_pct']:.0f} % of tracks, "
+            f"median {r['median']:.2f} s, p95 {r['p95']:.2f} s after the first frame; "
+            f"angular error once resolved mean {a['mean']:.2f} deg, median {a['median']:.2f} deg"
+        )
     print("least squares with the true correspondences (reference):")
     line("", res["least_squares_true_matches"])
     print(

@@ -14,7 +14,8 @@ namespace {
 
 using nlohmann::json;
 
-constexpr const char* kFormat = "patterntrack-pattern/1";
+constexpr const char* kFormat1 = "patterntrack-pattern/1";
+constexpr const char* kFormat2 = "patterntrack-pattern/2";
 constexpr double kUnitTolerance = 1e-9;     // |ray| - 1
 constexpr double kMinSeparationRad = 1e-6;  // two dots closer than this are duplicates
 
@@ -56,7 +57,7 @@ class Checker {
   std::string origin_;
 };
 
-PatternDot parse_dot(const Checker& c, const json& j, std::size_t index) {
+PatternDot parse_dot(const Checker& c, const json& j, std::size_t index, bool with_phase) {
   const std::string where = "lattice[" + std::to_string(index) + "]";
   PatternDot d;
   d.lattice_id = c.integer(c.field(j, "id", where), where + ".id");
@@ -72,6 +73,10 @@ PatternDot parse_dot(const Checker& c, const json& j, std::size_t index) {
   d.ray = c.vector<3>(c.field(j, "ray", where), where + ".ray");
   c.require(std::abs(d.ray.norm() - 1.0) < kUnitTolerance, where + ".ray is not a unit vector");
   c.require(d.ray.z() > 0.0, where + ".ray does not point forward (z <= 0)");
+  if (with_phase) {
+    d.phase = c.integer(c.field(j, "phase", where), where + ".phase");
+    c.require(d.phase >= 0, where + ".phase is negative");
+  }
   return d;
 }
 
@@ -105,6 +110,65 @@ void check_square(const Checker& c, const std::vector<PatternDot>& dots,
             where + " corners are not adjacent in the winding TL, TR, BR, BL");
 }
 
+// One entry of "phases": its name, (format 2) emission phase index, dots and squares.
+PatternPhase parse_phase(const Checker& c, const json& p, std::size_t i,
+                         const std::vector<PatternDot>& lattice, bool format2) {
+  const std::string at = "phases[" + std::to_string(i) + "]";
+  PatternPhase ph;
+  const json& name = c.field(p, "name", at);
+  c.require(name.is_string() && !name.get<std::string>().empty(), at + ".name is not a string");
+  ph.name = name.get<std::string>();
+  const std::string where = "phase \"" + ph.name + "\"";
+  if (format2) {
+    const json& index = c.field(p, "index", where);
+    if (!index.is_null()) {
+      ph.index = c.integer(index, where + ".index");
+      c.require(ph.index >= 0, where + ".index is negative");
+    }
+  }
+
+  const json& ids = c.field(p, "lattice_ids", where);
+  c.require(ids.is_array() && !ids.empty(), where + ".lattice_ids is not a non-empty array");
+  std::set<int> used;
+  std::vector<PatternDot> dots;
+  for (std::size_t k = 0; k < ids.size(); ++k) {
+    const std::string iw = where + ".lattice_ids[" + std::to_string(k) + "]";
+    const int id = c.integer(ids[k], iw);
+    c.require(id >= 0 && id < static_cast<int>(lattice.size()), iw + " is outside the lattice");
+    c.require(used.insert(id).second, where + ".lattice_ids repeats dot " + std::to_string(id));
+    c.require(ph.index < 0 || lattice[id].phase == ph.index,
+              iw + " is dot " + std::to_string(id) + " of phase " +
+                  std::to_string(lattice[id].phase) + ", not " + std::to_string(ph.index));
+    ph.lattice_ids.push_back(id);
+    dots.push_back(lattice[id]);
+  }
+  if (ph.index >= 0)
+    for (const PatternDot& d : lattice)
+      c.require(
+          d.phase != ph.index || used.count(d.lattice_id) == 1,
+          where + ".lattice_ids leaves out dot " + std::to_string(d.lattice_id) + " of its phase");
+
+  const json& squares = c.field(p, "squares", where);
+  c.require(squares.is_array(), where + ".squares is not an array");
+  std::set<std::array<int, 4>> unique_squares;
+  for (std::size_t k = 0; k < squares.size(); ++k) {
+    const std::string sw = where + ".squares[" + std::to_string(k) + "]";
+    c.require(squares[k].is_array() && squares[k].size() == 4, sw + " does not have 4 corners");
+    std::array<int, 4> s{};
+    for (int q = 0; q < 4; ++q) {
+      s[q] = c.integer(squares[k][q], sw);
+      c.require(s[q] >= 0 && s[q] < static_cast<int>(dots.size()),
+                sw + " names a dot outside the phase");
+    }
+    check_square(c, dots, s, sw);
+    std::array<int, 4> key = s;
+    std::sort(key.begin(), key.end());
+    c.require(unique_squares.insert(key).second, sw + " repeats another square");
+    ph.squares.push_back(s);
+  }
+  return ph;
+}
+
 }  // namespace
 
 PatternModel PatternModel::from_file(const std::string& path, const std::string& phase) {
@@ -125,10 +189,13 @@ PatternModel PatternModel::from_json_text(const std::string& text, const std::st
     c.fail(std::string("is not valid JSON (truncated?): ") + e.what());
   }
   const json& format = c.field(root, "format", "file");
-  c.require(format.is_string() && format.get<std::string>() == kFormat,
-            std::string("format is not \"") + kFormat + "\"");
+  c.require(format.is_string() &&
+                (format.get<std::string>() == kFormat1 || format.get<std::string>() == kFormat2),
+            std::string("format is not \"") + kFormat2 + "\" (or \"" + kFormat1 + "\")");
+  const bool format2 = format.get<std::string>() == kFormat2;
 
   PatternModel m;
+  m.format_ = format.get<std::string>();
   const json& name = c.field(root, "name", "file");
   c.require(name.is_string() && !name.get<std::string>().empty(), "name is not a string");
   m.name_ = name.get<std::string>();
@@ -136,54 +203,58 @@ PatternModel PatternModel::from_json_text(const std::string& text, const std::st
   const json& lattice = c.field(root, "lattice", "file");
   c.require(lattice.is_array() && !lattice.empty(), "lattice is not a non-empty array");
   for (std::size_t i = 0; i < lattice.size(); ++i)
-    m.lattice_.push_back(parse_dot(c, lattice[i], i));
+    m.lattice_.push_back(parse_dot(c, lattice[i], i, format2));
   check_no_duplicates(c, m.lattice_);
 
   const json& phases = c.field(root, "phases", "file");
   c.require(phases.is_array() && !phases.empty(), "phases is not a non-empty array");
-  std::string wanted = phase;
-  if (wanted.empty()) {
-    const json& def = c.field(root, "default_phase", "file");
-    c.require(def.is_string(), "default_phase is not a string");
-    wanted = def.get<std::string>();
+  std::set<std::string> names;
+  std::set<int> indices;
+  for (std::size_t i = 0; i < phases.size(); ++i) {
+    PatternPhase ph = parse_phase(c, phases[i], i, m.lattice_, format2);
+    c.require(names.insert(ph.name).second, "phases repeat the name \"" + ph.name + "\"");
+    c.require(ph.index < 0 || indices.insert(ph.index).second,
+              "phases repeat the index " + std::to_string(ph.index));
+    m.phases_.push_back(std::move(ph));
   }
-  const json* selected = nullptr;
-  for (const json& p : phases)
-    if (p.is_object() && p.value("name", std::string()) == wanted) selected = &p;
-  c.require(selected != nullptr, "has no phase named \"" + wanted + "\"");
-  m.phase_name_ = wanted;
-  const std::string where = "phase \"" + wanted + "\"";
-
-  const json& ids = c.field(*selected, "lattice_ids", where);
-  c.require(ids.is_array() && !ids.empty(), where + ".lattice_ids is not a non-empty array");
-  std::set<int> used;
-  for (std::size_t i = 0; i < ids.size(); ++i) {
-    const int id = c.integer(ids[i], where + ".lattice_ids[" + std::to_string(i) + "]");
-    c.require(id >= 0 && id < static_cast<int>(m.lattice_.size()),
-              where + ".lattice_ids[" + std::to_string(i) + "] is outside the lattice");
-    c.require(used.insert(id).second, where + ".lattice_ids repeats dot " + std::to_string(id));
-    m.dots_.push_back(m.lattice_[id]);
+  if (format2) {
+    // Every dot's phase is listed, as one complete selection of that index.
+    std::set<int> dot_phases;
+    for (const PatternDot& d : m.lattice_) dot_phases.insert(d.phase);
+    for (const int k : dot_phases)
+      c.require(indices.count(k) == 1,
+                "lattice dots of phase " + std::to_string(k) + " have no phase entry");
+    m.lattice_phase_indices_.assign(dot_phases.begin(), dot_phases.end());
   }
+  const json& def = c.field(root, "default_phase", "file");
+  c.require(def.is_string(), "default_phase is not a string");
+  m.default_phase_ = def.get<std::string>();
+  c.require(names.count(m.default_phase_) == 1,
+            "default_phase \"" + m.default_phase_ + "\" is not a listed phase");
+  m.origin_ = origin;
+  return m.select(phase.empty() ? m.default_phase_ : phase);
+}
 
-  const json& squares = c.field(*selected, "squares", where);
-  c.require(squares.is_array(), where + ".squares is not an array");
-  std::set<std::array<int, 4>> unique_squares;
-  for (std::size_t i = 0; i < squares.size(); ++i) {
-    const std::string sw = where + ".squares[" + std::to_string(i) + "]";
-    c.require(squares[i].is_array() && squares[i].size() == 4, sw + " does not have 4 corners");
-    std::array<int, 4> s{};
-    for (int k = 0; k < 4; ++k) {
-      s[k] = c.integer(squares[i][k], sw);
-      c.require(s[k] >= 0 && s[k] < static_cast<int>(m.dots_.size()),
-                sw + " names a dot outside the phase");
-    }
-    check_square(c, m.dots_, s, sw);
-    std::array<int, 4> key = s;
-    std::sort(key.begin(), key.end());
-    c.require(unique_squares.insert(key).second, sw + " repeats another square");
-    m.squares_.push_back(s);
+PatternModel PatternModel::select(const std::string& phase) const {
+  const PatternPhase* selected = nullptr;
+  for (const PatternPhase& p : phases_)
+    if (p.name == phase) selected = &p;
+  if (selected == nullptr) {
+    std::string listed;
+    for (const PatternPhase& p : phases_) listed += (listed.empty() ? "" : ", ") + p.name;
+    throw PatternModelError("pattern file " + origin_ + ": has no phase named \"" + phase +
+                            "\" (phases: " + listed + ")");
   }
-
+  PatternModel m = *this;
+  m.phase_name_ = selected->name;
+  m.squares_ = selected->squares;
+  m.dots_.clear();
+  std::set<int> present;
+  for (const int id : selected->lattice_ids) {
+    m.dots_.push_back(lattice_[id]);
+    if (lattice_[id].phase >= 0) present.insert(lattice_[id].phase);
+  }
+  m.phase_indices_.assign(present.begin(), present.end());
   m.rays_.resize(3, static_cast<Eigen::Index>(m.dots_.size()));
   for (std::size_t i = 0; i < m.dots_.size(); ++i)
     m.rays_.col(static_cast<Eigen::Index>(i)) = m.dots_[i].ray;

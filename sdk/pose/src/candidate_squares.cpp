@@ -7,12 +7,17 @@
 
 namespace pt::pose {
 
-std::vector<std::array<int, 4>> candidate_squares(const Eigen::Matrix3Xd& P,
-                                                  const CandidateSquareOptions& opt) {
+namespace {
+
+// Candidates with k nearest neighbours per dot and the centre test at centre_tolerance,
+// ordered from the cloud's centre outwards (see the header).
+std::vector<std::array<int, 4>> find_squares(const Eigen::Matrix3Xd& P,
+                                             const CandidateSquareOptions& opt, int neighbours,
+                                             double centre_tolerance) {
   const int n = static_cast<int>(P.cols());
   std::vector<std::array<int, 4>> out;
   if (n < 4) return out;
-  const int k = std::min(opt.neighbours, n - 1);
+  const int k = std::min(neighbours, n - 1);
 
   // k nearest neighbours of a dot (brute force; N is a few hundred at most), found on
   // first use: the search visits only the dots near the centre and their neighbours.
@@ -84,7 +89,7 @@ std::vector<std::array<int, 4>> candidate_squares(const Eigen::Matrix3Xd& P,
         bool centre_dot = false;
         for (int q : {i, j, l, m})
           for (int e = 0; e < k && !centre_dot; ++e)
-            centre_dot = (P.col(nbr(q, e)) - centre).norm() < 0.25 * side;
+            centre_dot = (P.col(nbr(q, e)) - centre).norm() < centre_tolerance * side;
         if (centre_dot) continue;
 
         std::array<int, 4> quad{i, j, m, l};
@@ -102,6 +107,28 @@ std::vector<std::array<int, 4>> candidate_squares(const Eigen::Matrix3Xd& P,
     if (out.size() >= opt.max_candidates) break;
     out.push_back(f.second);
   }
+  return out;
+}
+
+}  // namespace
+
+std::vector<std::array<int, 4>> candidate_squares(const Eigen::Matrix3Xd& P,
+                                                  const CandidateSquareOptions& opt) {
+  const std::vector<std::array<int, 4>> plain = find_squares(P, opt, opt.neighbours, 0.25);
+  if (!opt.mixed_phases) return plain;
+  // One of each in turn: a frame of one phase is served by the first list, a mix by
+  // the second, and neither kind of frame waits long for its own kind of square.
+  const std::vector<std::array<int, 4>> mixed =
+      find_squares(P, opt, opt.mixed_neighbours, opt.mixed_centre_tolerance);
+  std::vector<std::array<int, 4>> out;
+  std::set<std::array<int, 4>> seen;
+  for (std::size_t i = 0; i < std::max(plain.size(), mixed.size()); ++i)
+    for (const auto* list : {&plain, &mixed}) {
+      if (i >= list->size() || out.size() >= opt.max_candidates) continue;
+      std::array<int, 4> key = (*list)[i];
+      std::sort(key.begin(), key.end());
+      if (seen.insert(key).second) out.push_back((*list)[i]);
+    }
   return out;
 }
 

@@ -30,13 +30,20 @@ PatternIndex::PatternIndex(const PatternModel& model) {
     B.row(1) = e2.transpose();
     tangent_.push_back(B);
   }
-  std::vector<double> nn(n, std::numeric_limits<double>::infinity());
+  for (const PatternDot& d : model.dots()) phase_.push_back(d.phase);
+  phases_ = model.phase_indices();
+  // Nearest neighbours over all dots (min_spacing) and within each dot's phase (pitch).
+  std::vector<double> nn(n, std::numeric_limits<double>::infinity()), nn_phase = nn;
   for (std::size_t i = 0; i < n; ++i)
-    for (std::size_t j = 0; j < n; ++j)
-      if (i != j) nn[i] = std::min(nn[i], (gnomonic_[i] - gnomonic_[j]).norm());
+    for (std::size_t j = 0; j < n; ++j) {
+      if (i == j) continue;
+      const double d = (gnomonic_[i] - gnomonic_[j]).norm();
+      nn[i] = std::min(nn[i], d);
+      if (phase_[i] == phase_[j]) nn_phase[i] = std::min(nn_phase[i], d);
+    }
   min_spacing_ = *std::min_element(nn.begin(), nn.end());
   if (!(min_spacing_ > 1e-6)) throw std::invalid_argument("PatternIndex: coincident model dots");
-  std::vector<double> sorted = nn;
+  std::vector<double> sorted = nn_phase;
   std::nth_element(sorted.begin(), sorted.begin() + n / 2, sorted.end());
   pitch_ = sorted[n / 2];
 
@@ -66,27 +73,25 @@ PatternIndex::PatternIndex(const PatternModel& model) {
   find_twin();
   if (!has_twin_) twin_map_.assign(n, -1);
 
-  // Pattern-wide lattice coordinates: minigrids side by side, phase rows ranked.
+  // Pattern-wide lattice coordinates: minigrids side by side, in the lattice's own
+  // rows and columns (so a row shift is a phase shift); row_step is the spacing of
+  // successive rows of one phase among the selected dots.
   {
-    std::vector<int> rows, cols;
+    int rows = 1, cols = 1;
+    for (const PatternDot& d : model.lattice()) {
+      rows = std::max(rows, d.row + 1);
+      cols = std::max(cols, d.col + 1);
+    }
     for (const PatternDot& d : model.dots()) {
-      rows.push_back(d.row);
-      cols.push_back(d.col);
+      gcol_.push_back(cols * d.minigrid_x + d.col);
+      grow_.push_back(rows * d.minigrid_y + d.row);
     }
-    std::sort(rows.begin(), rows.end());
-    rows.erase(std::unique(rows.begin(), rows.end()), rows.end());
-    std::sort(cols.begin(), cols.end());
-    cols.erase(std::unique(cols.begin(), cols.end()), cols.end());
-    const int nr = static_cast<int>(rows.size()), nc = static_cast<int>(cols.size());
-    for (std::size_t i = 0; i < n; ++i) {
-      const PatternDot& d = model.dots()[i];
-      const int rr =
-          static_cast<int>(std::lower_bound(rows.begin(), rows.end(), d.row) - rows.begin());
-      const int cc =
-          static_cast<int>(std::lower_bound(cols.begin(), cols.end(), d.col) - cols.begin());
-      gcol_.push_back(nc * d.minigrid_x + cc);
-      grow_.push_back(nr * d.minigrid_y + rr);
-    }
+    int step = 0;
+    for (std::size_t i = 0; i < n; ++i)
+      for (std::size_t j = 0; j < n; ++j)
+        if (phase_[i] == phase_[j] && gcol_[i] == gcol_[j] && grow_[j] > grow_[i])
+          step = step == 0 ? grow_[j] - grow_[i] : std::min(step, grow_[j] - grow_[i]);
+    row_step_ = std::max(1, step);
     col0_ = *std::min_element(gcol_.begin(), gcol_.end());
     row0_ = *std::min_element(grow_.begin(), grow_.end());
     lattice_w_ = *std::max_element(gcol_.begin(), gcol_.end()) - col0_ + 1;
@@ -99,6 +104,8 @@ PatternIndex::PatternIndex(const PatternModel& model) {
       place = static_cast<int>(i);
     }
   }
+
+  find_phase_shifts(model);
 
   // Square classes: same (row, col) of the top-left corner inside its minigrid.
   squares_ = model.squares();
@@ -123,6 +130,33 @@ PatternIndex::PatternIndex(const PatternModel& model) {
     std::vector<int> cls{rep};
     cls.insert(cls.end(), members.begin(), members.end());
     classes_.push_back(std::move(cls));
+  }
+}
+
+void PatternIndex::find_phase_shifts(const PatternModel& model) {
+  const int count = static_cast<int>(phases_.size());
+  if (count < 2) return;
+  const std::size_t n = rays_.size();
+  for (int a = -(count - 1); a <= count - 1; ++a) {
+    if (a == 0) continue;
+    for (int parity = 0; parity < 2; ++parity) {
+      Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+      int pairs = 0;
+      for (std::size_t i = 0; i < n; ++i) {
+        const PatternDot& d = model.dots()[i];
+        if (d.row % 2 != parity) continue;
+        const int j = phase_shifted_dot(static_cast<int>(i), a);
+        if (j < 0 || model.dots()[j].minigrid_y != d.minigrid_y) continue;  // across a gap
+        C += rays_[j] * rays_[i].transpose();
+        ++pairs;
+      }
+      if (pairs < 3) continue;
+      const Eigen::Matrix3d Q = kabsch_rotation(C);
+      bool known = false;  // rows of one parity shift like the other (a even): one entry
+      for (const PhaseShift& p : phase_shifts_)
+        known = known || (p.rows == a && rotation_angle_between(p.Q, Q) < 0.1 * pitch_);
+      if (!known) phase_shifts_.push_back({a, Q});
+    }
   }
 }
 

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <ctime>
+#include <map>
 #include <stdexcept>
 
 #include "patterntrack/pose/hypothesis_scorer.h"
@@ -62,7 +63,23 @@ void validate_points(const Eigen::Matrix3Xd& points) {
 }
 
 PoseEstimator::PoseEstimator(const PatternModel& model, EstimatorOptions options)
-    : index_(model), opt_(std::move(options)) {}
+    : index_(model), opt_(std::move(options)) {
+  if (model.phase_indices().size() < 2) return;
+  // Several phases: the search runs on one of them, the model's default phase when it
+  // is among the selected ones, else the first single-phase selection inside it.
+  const PatternPhase* chosen = nullptr;
+  for (const PatternPhase& ph : model.phases()) {
+    if (ph.index < 0 ||
+        !std::binary_search(model.phase_indices().begin(), model.phase_indices().end(), ph.index))
+      continue;
+    if (chosen == nullptr || ph.name == model.default_phase()) chosen = &ph;
+  }
+  if (chosen == nullptr)
+    throw std::invalid_argument("PoseEstimator: model " + model.name() + " selection " +
+                                model.phase_name() + " spans phases that have no selection");
+  search_index_ = std::make_shared<const PatternIndex>(model.select(chosen->name));
+  preferred_phase_ = chosen->index;
+}
 
 // Adds f to `full` unless a result with the same pose is there; that one then keeps
 // the lower cost of the two.
@@ -88,6 +105,7 @@ bool PoseEstimator::admit(const Eigen::Matrix3Xd& P, PoseEstimate& est) const {
 void PoseEstimator::take(const RefineResult& r, const std::string& what, PoseEstimate& est) const {
   const int n = static_cast<int>(r.match.size());
   est.T_viewer_projector = r.T_projector_viewer.inverse();
+  est.raw_T_viewer_projector = est.T_viewer_projector;  // a tracker smooths T, not raw
   est.inliers = r.inliers;
   est.rms = r.rms;
   est.cost = r.cost;
@@ -97,7 +115,7 @@ void PoseEstimator::take(const RefineResult& r, const std::string& what, PoseEst
   if (!r.ok || r.inliers < floor_needed)
     est.reason =
         what + " explains only " + std::to_string(r.inliers) + " of " + std::to_string(n) + " dots";
-  else if (r.rms > opt_.max_rms * index_.pitch())
+  else if (r.rms > (search_index_ ? opt_.lattice_max_rms : opt_.max_rms) * index_.pitch())
     est.reason =
         what + " fits its dots poorly (rms " + std::to_string(r.rms / index_.pitch()) + " pitch)";
   else
@@ -112,7 +130,7 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P, bool thorough_if
     watch.stamp(est);
     return est;
   }
-  const std::vector<std::array<int, 4>> quads = candidate_squares(P, opt_.squares);
+  const std::vector<std::array<int, 4>> quads = candidate_squares(P, squares_options());
   if (quads.empty()) {
     est.reason = "no candidate square among the dots";
     watch.stamp(est);
@@ -130,6 +148,12 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& P, bool thorough_if
                  std::to_string(n) + " dots";
     watch.stamp(est);
     return est;
+  }
+  if (search_index_) {
+    phase_sweep(P, full);
+    report_phases(P, full[0], est, true, true);
+  } else {
+    report_phases(P, full[0], est, false, false);
   }
   take_best(full, "best pose", est);
   watch.stamp(est);
@@ -157,6 +181,10 @@ PoseEstimate PoseEstimator::relabellings_of(const Eigen::Matrix3Xd& P, const Rig
     RefineResult b = refine_pose(index_, P, T_vp.inverse(), opt_.refine);
     if (b.ok) full.push_back(std::move(b));
     if (opt_.relabel_radius > 0 && !full.empty()) relabel_sweep(P, full);
+    if (!full.empty() && search_index_) {
+      phase_sweep(P, full);
+      report_phases(P, full[0], est, false, false);
+    }
     if (full.empty())
       est.reason = "the pose explains too few dots to relabel";
     else
@@ -166,8 +194,193 @@ PoseEstimate PoseEstimator::relabellings_of(const Eigen::Matrix3Xd& P, const Rig
   return est;
 }
 
+CandidateSquareOptions PoseEstimator::squares_options() const {
+  CandidateSquareOptions o = opt_.squares;
+  o.mixed_phases = search_index_ != nullptr;  // a frame may hold several phases
+  return o;
+}
+
 int PoseEstimator::coarse_needed(int n) const {
-  return std::max(opt_.min_inliers, static_cast<int>(std::ceil(opt_.coarse_fraction * n)));
+  // The search index holds one phase: a frame of several shows it on a share of its dots.
+  const double phases = search_index_ ? static_cast<double>(index_.phases().size()) : 1.0;
+  return std::max(opt_.min_inliers, static_cast<int>(std::ceil(opt_.coarse_fraction * n / phases)));
+}
+
+RefineResult PoseEstimator::lift(const Eigen::Matrix3Xd& P, const RefineResult& q) const {
+  return search_index_ ? refine_pose(index_, P, q.T_projector_viewer, opt_.quick) : q;
+}
+
+std::vector<int> PoseEstimator::phase_relabel(const RefineResult& b, int k) const {
+  const Eigen::Matrix3d& Q = index_.phase_shifts()[k].Q;
+  std::vector<int> relabel(b.match.size(), -1);
+  for (std::size_t i = 0; i < b.match.size(); ++i)
+    if (b.match[i] >= 0) relabel[i] = index_.rotated_dot(Q, b.match[i]);
+  return relabel;
+}
+
+std::vector<std::pair<double, int>> PoseEstimator::screen_phase_shifts(
+    const Eigen::Matrix3Xd& P, const RefineResult& b) const {
+  std::vector<std::pair<double, int>> out;
+  const auto& shifts = index_.phase_shifts();
+  if (shifts.empty() || !b.ok) return out;
+  const RefineOptions& ro = opt_.refine;
+  const double clip_half = 0.5 * ro.cost_clip * ro.cost_clip;
+  const int n = static_cast<int>(P.cols());
+  auto screened = [&](const std::vector<int>& labels, const Rigid& T) {
+    int count = 0;
+    for (const int id : labels) count += id >= 0;
+    return gauss_newton_cost(index_, P, labels, T, ro) + clip_half * (n - count);
+  };
+  out.push_back({screened(b.match, b.T_projector_viewer), -1});
+  for (int k = 0; k < static_cast<int>(shifts.size()); ++k) {
+    const std::vector<int> relabel = phase_relabel(b, k);
+    const Rigid T = Rigid{shifts[k].Q, Eigen::Vector3d::Zero()} * b.T_projector_viewer;
+    out.push_back({screened(relabel, T), k});
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+RefineResult PoseEstimator::refine_phase_shift(const Eigen::Matrix3Xd& P, const RefineResult& b,
+                                               int k) const {
+  const Rigid T0 =
+      Rigid{index_.phase_shifts()[k].Q, Eigen::Vector3d::Zero()} * b.T_projector_viewer;
+  const Rigid T =
+      lm_refine(index_, P, phase_relabel(b, k), T0, opt_.refine.iterations, opt_.refine);
+  return refine_pose(index_, P, T, opt_.refine);
+}
+
+void PoseEstimator::phase_sweep(const Eigen::Matrix3Xd& P, std::vector<RefineResult>& full) const {
+  if (full.empty()) return;
+  // Each result takes its best phase labelling: a shift that explains the frame better
+  // (the search's phase put dots across a minigrid gap, or a turned labelling paid for
+  // the sphere map's distortion) replaces it. Every result, not only the best: with
+  // the phases free, the roll twin of a one-phase frame fits nearly as well as the
+  // truth, and only the truth's own labelling fits exactly: the best's twin joins.
+  if (index_.has_twin()) {
+    RefineResult tw = refine_twin(index_, P, full[0], opt_.refine);
+    if (tw.ok) add_distinct(full, std::move(tw));
+  }
+  for (RefineResult& r : full) {
+    const auto screen = screen_phase_shifts(P, r);
+    double own = 0.0;
+    for (const auto& [cost, k] : screen)
+      if (k < 0) own = cost;
+    int refined = 0;
+    for (const auto& [cost, k] : screen) {
+      if (k < 0 || cost >= own || refined >= opt_.relabel_refine) break;
+      ++refined;
+      RefineResult f = refine_phase_shift(P, r, k);
+      if (f.ok && f.cost < r.cost) r = std::move(f);
+    }
+  }
+  sort_by_cost(full);
+  // Other results that are the best moved by a phase shift are not alternatives to it.
+  const RefineResult& b = full[0];
+  std::vector<RefineResult> kept{b};
+  for (std::size_t i = 1; i < full.size(); ++i) {
+    bool shifted = false;
+    for (const PhaseShift& ps : index_.phase_shifts())
+      shifted = shifted ||
+                same_pose(Rigid{ps.Q, Eigen::Vector3d::Zero()} * b.T_projector_viewer,
+                          full[i].T_projector_viewer, opt_.distinct_position, opt_.distinct_angle);
+    if (!shifted) kept.push_back(std::move(full[i]));
+  }
+  full = std::move(kept);
+}
+
+bool PoseEstimator::report_phases(const Eigen::Matrix3Xd& P, RefineResult& r, PoseEstimate& est,
+                                  bool report, bool prefer) const {
+  // A phase is shown when it holds a fair share of the matches: in the dense lattice
+  // an outlier lands near some dot of some phase.
+  auto phases_of = [&](const std::vector<int>& labels) {
+    std::map<int, int> count;
+    int total = 0;
+    for (const int id : labels)
+      if (id >= 0 && index_.phase(id) >= 0) {
+        ++count[index_.phase(id)];
+        ++total;
+      }
+    std::vector<int> ph;
+    for (const auto& [k, c] : count)
+      if (c >= std::max(opt_.min_phase_dots, static_cast<int>(opt_.min_phase_share * total)))
+        ph.push_back(k);
+    return ph;
+  };
+  est.matched_phases = phases_of(r.match);
+  est.phase_shifts.clear();
+  est.possible_phases.clear();
+  if (!report || index_.phase_shifts().empty() || !r.ok) return false;
+  const auto screen = screen_phase_shifts(P, r);
+  double own = 0.0;
+  for (const auto& [cost, k] : screen)
+    if (k < 0) own = cost;
+  // Own labelling first, then each row shift that screens within the margin of it
+  // (the cheapest of each row count: the parities share their row shift).
+  std::vector<int> rows{0}, shift_of{-1};
+  std::vector<std::vector<int>> sets{est.matched_phases};
+  for (const auto& [cost, k] : screen) {
+    if (k < 0 || cost > own + opt_.phase_margin * static_cast<double>(P.cols())) continue;
+    const int a = index_.phase_shifts()[k].rows;
+    if (std::find(rows.begin(), rows.end(), a) != rows.end()) continue;
+    rows.push_back(a);
+    shift_of.push_back(k);
+    sets.push_back(phases_of(phase_relabel(r, k)));
+  }
+  std::size_t chosen = 0;
+  if (prefer && preferred_phase_ >= 0 &&
+      !std::binary_search(sets[0].begin(), sets[0].end(), preferred_phase_))
+    for (std::size_t i = 1; i < sets.size() && chosen == 0; ++i)
+      if (std::binary_search(sets[i].begin(), sets[i].end(), preferred_phase_)) chosen = i;
+  if (chosen != 0) {
+    RefineResult f = refine_phase_shift(P, r, shift_of[chosen]);
+    if (f.ok && f.cost - r.cost <= opt_.phase_margin) {
+      r = std::move(f);
+      est.matched_phases = phases_of(r.match);
+    } else {
+      chosen = 0;
+    }
+  }
+  const int base = rows[chosen];
+  est.phase_shifts.push_back(0);
+  est.possible_phases.push_back(sets[chosen]);
+  for (std::size_t i = 0; i < rows.size(); ++i)
+    if (i != chosen) {
+      est.phase_shifts.push_back(rows[i] - base);
+      est.possible_phases.push_back(sets[i]);
+    }
+  return chosen != 0;
+}
+
+PoseEstimate PoseEstimator::phase_shifted(const Eigen::Matrix3Xd& P, const PoseEstimate& e,
+                                          int rows) const {
+  const Stopwatch watch;
+  PoseEstimate est;
+  if (admit(P, est)) {
+    RefineResult src;
+    src.T_projector_viewer = e.raw_T_viewer_projector.inverse();
+    src.match = e.matches;
+    src.ok = static_cast<Eigen::Index>(e.matches.size()) == P.cols();
+    int best = -1;
+    double best_cost = 0.0;
+    if (src.ok)
+      for (const auto& [cost, k] : screen_phase_shifts(P, src))
+        if (k >= 0 && index_.phase_shifts()[k].rows == rows && (best < 0 || cost < best_cost)) {
+          best = k;
+          best_cost = cost;
+        }
+    if (best < 0) {
+      est.reason = "no phase shift of " + std::to_string(rows) + " rows";
+    } else {
+      RefineResult r = refine_phase_shift(P, src, best);
+      r.match.resize(P.cols(), -1);
+      take(r, "phase-shifted pose", est);
+      report_phases(P, r, est, true, false);
+      est.raw_T_viewer_projector = est.T_viewer_projector;
+    }
+  }
+  watch.stamp(est);
+  return est;
 }
 
 std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
@@ -175,11 +388,12 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
                                                 const SearchEffort& effort,
                                                 PoseEstimate& est) const {
   const int n = static_cast<int>(P.cols());
-  const double p4_gate = opt_.max_fourth_angle * index_.pitch();
+  const PatternIndex& sindex = search_index();
+  const double p4_gate = opt_.max_fourth_angle * sindex.pitch();
   // Coarse hypotheses come from one noisy square: far dots may miss; ask less of them.
   const int needed0 = coarse_needed(n);
-  const auto& squares = index_.squares();
-  const auto& classes = index_.square_classes();
+  const auto& squares = sindex.squares();
+  const auto& classes = sindex.square_classes();
 
   std::vector<Hypothesis> pool;       // this square's hypotheses
   std::vector<RefineResult> refined;  // quick refinements over all squares, distinct poses
@@ -191,14 +405,14 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
                         Hypothesis& h) -> bool {
     std::array<Eigen::Vector3d, 4> y, x;
     for (int i = 0; i < 4; ++i) {
-      y[i] = index_.ray(squares[s][(i + o) & 3]);
+      y[i] = sindex.ray(squares[s][(i + o) & 3]);
       x[i] = P.col(quad[i]);
     }
     P4PResult r;
     ++est.hypotheses;
     if (!p4p(y, x, r) || r.fourth_angle > p4_gate) return false;
     h.T = r.T_camera_world;
-    h.score = score_hypothesis(index_, P, order, h.T, opt_.coarse_tolerance, needed);
+    h.score = score_hypothesis(sindex, P, order, h.T, opt_.coarse_tolerance, needed);
     return h.score.complete;
   };
 
@@ -264,9 +478,14 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
       if (!dup) distinct.push_back(h.T);
     }
     for (const Rigid& T : distinct) {
-      RefineResult q = refine_pose(index_, P, T, opt_.quick);
+      RefineResult q = refine_pose(sindex, P, T, opt_.quick);
       if (!q.ok) continue;
-      best_refined_inliers = std::max(best_refined_inliers, q.inliers);
+      if (search_index_) q = lift(P, q);  // over every model dot: all phases in the frame
+      if (!q.ok) continue;
+      // In the whole lattice (dots ~0.6 pitch apart) a wrong pose still lands most dots
+      // near some dot: there only a low cost shows a good fit.
+      if (!search_index_ || q.cost <= opt_.settled_cost)
+        best_refined_inliers = std::max(best_refined_inliers, q.inliers);
       add_distinct(refined, std::move(q));
     }
     if (tried >= effort.min_squares && best_refined_inliers >= opt_.good_fraction * n) break;
@@ -352,13 +571,15 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
 }
 
 PoseEstimate PoseEstimator::refine_from(const Eigen::Matrix3Xd& P, const Rigid& T_vp,
-                                        double first_tolerance) const {
+                                        double first_tolerance, bool report) const {
   const Stopwatch watch;
   PoseEstimate est;
   if (admit(P, est)) {
     RefineOptions ro = opt_.refine;
     ro.match_tolerance_first = first_tolerance;
-    take(refine_pose(index_, P, T_vp.inverse(), ro), "refined prior", est);
+    RefineResult r = refine_pose(index_, P, T_vp.inverse(), ro);
+    take(r, "refined prior", est);
+    report_phases(P, r, est, report, false);
   }
   watch.stamp(est);
   return est;

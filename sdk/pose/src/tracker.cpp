@@ -95,6 +95,81 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
   }
 }
 
+void Tracker::resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, bool fresh,
+                            bool continued, const Rigid& pred, const FrameTiming& timing) {
+  const PatternIndex& index = est_.index();
+  const int count = static_cast<int>(index.phases().size());
+  if (!opt_.resolve_phase || index.phase_shifts().empty() || !e.ok) return;
+  std::vector<int> frame = e.phase_shifts;  // shifts this frame allows, in e's labels
+  if (frame.empty()) frame = {0};
+  if (!fresh && !continued) {
+    // A search's labels may sit a phase shift from the track's: the shift whose turn
+    // lands nearest the prediction says by how much; keep the track's labels.
+    int rows = 0;
+    double best = rotation_angle_between(e.raw_T_viewer_projector.R, pred.R);
+    for (const PhaseShift& ps : index.phase_shifts()) {
+      const double a =
+          rotation_angle_between(e.raw_T_viewer_projector.R * ps.Q.transpose(), pred.R);
+      if (a < best) {
+        best = a;
+        rows = ps.rows;
+      }
+    }
+    if (rows != 0 && std::find(frame.begin(), frame.end(), rows) != frame.end()) {
+      const PoseEstimate f = est_.phase_shifted(points, e, rows);
+      if (f.ok) {
+        const Rigid D = e.raw_T_viewer_projector.inverse() * f.raw_T_viewer_projector;
+        pose_ = pose_ * D;
+        e = f;
+        e.raw_T_viewer_projector = f.T_viewer_projector;
+        e.T_viewer_projector = pose_;
+        frame = e.phase_shifts.empty() ? std::vector<int>{0} : e.phase_shifts;
+      }
+    }
+  }
+  // The timing label pins the phase once this emitter's phase/emission relation is known.
+  auto known = phase_of_emission_.end();
+  if (timing.known()) known = phase_of_emission_.find(timing.emitter_track);
+  if (known != phase_of_emission_.end() && e.matched_phases.size() == 1) {
+    const int want = static_cast<int>((timing.emission_index + known->second) % count);
+    const int rows = want - e.matched_phases[0];
+    if (std::find(frame.begin(), frame.end(), rows) != frame.end()) phase_rows_ = {rows};
+  } else if (fresh) {
+    phase_rows_ = frame;
+  } else {
+    std::vector<int> kept;
+    for (const int r : phase_rows_)
+      if (std::find(frame.begin(), frame.end(), r) != frame.end()) kept.push_back(r);
+    // None left: a frame contradicts the track's history; start over from this one.
+    phase_rows_ = kept.empty() ? frame : kept;
+  }
+  if (phase_rows_.size() == 1 && phase_rows_[0] != 0) {
+    const PoseEstimate f = est_.phase_shifted(points, e, phase_rows_[0]);
+    if (f.ok) {
+      const Rigid D = e.raw_T_viewer_projector.inverse() * f.raw_T_viewer_projector;
+      pose_ = pose_ * D;
+      e = f;
+      e.raw_T_viewer_projector = f.T_viewer_projector;
+      e.T_viewer_projector = pose_;
+      e.source = "phase";
+      phase_rows_ = {0};
+    }
+  }
+  if (phase_resolved() && timing.known() && e.matched_phases.size() == 1) {
+    const long long offset = (e.matched_phases[0] - timing.emission_index) % count;
+    phase_of_emission_[timing.emitter_track] = static_cast<int>((offset + count) % count);
+  }
+  // The estimate speaks for the track: its remaining shifts and the phases they show.
+  std::vector<std::vector<int>> sets;
+  for (const int r : phase_rows_) {
+    std::vector<int> ph;
+    for (const int k : e.matched_phases) ph.push_back(k + r);
+    sets.push_back(std::move(ph));
+  }
+  e.phase_shifts = phase_rows_;
+  e.possible_phases = std::move(sets);
+}
+
 bool Tracker::choose_against_prior(PoseEstimate& f, const Rigid& pred, double dt, int n) const {
   struct Option {
     bool gate, turn;
@@ -127,7 +202,8 @@ bool Tracker::choose_against_prior(PoseEstimate& f, const Rigid& pred, double dt
   return true;
 }
 
-PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
+PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
+                             const FrameTiming& timing) {
   if (!std::isfinite(timestamp)) throw std::invalid_argument("timestamp is not finite");
   validate_points(points);
   if (have_frame_ && timestamp <= last_frame_time_) have_ = false;  // clock went back: reset
@@ -139,11 +215,14 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
   if (have_) {
     const double dt = timestamp - last_time_;
     const Rigid pred = predict(dt);
-    PoseEstimate e = est_.refine_from(points, pred, opt_.track_tolerance);
-    // p becomes the frame's answer: into the track, its roll twin weighed.
-    auto take = [&](PoseEstimate p) {
+    // While the absolute phase is open every tracked frame reports its phase shifts.
+    PoseEstimate e = est_.refine_from(points, pred, opt_.track_tolerance, !phase_resolved());
+    // p becomes the frame's answer: into the track, its roll twin weighed, its phase
+    // bookkept (`continued`: p kept the track's labels).
+    auto take = [&](PoseEstimate p, bool continued) {
       const bool fresh = accept(p, timestamp);
       weigh_twin(points, p, timestamp, dt, fresh);
+      resolve_phase(points, p, fresh, continued && p.source != "twin", pred, timing);
       return p;
     };
     // f explains the dots better than the track's fit by research_margin (summed cost).
@@ -159,10 +238,10 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
         // enough. A poor fit may be anything, so it gets the full search.
         PoseEstimate f =
             poor_fit ? est_.estimate(points) : est_.relabellings_of(points, e.T_viewer_projector);
-        if (f.ok && beats_track(f)) return take(std::move(f));
+        if (f.ok && beats_track(f)) return take(std::move(f), false);
       }
       e.source = "track";
-      return take(std::move(e));
+      return take(std::move(e), true);
     }
     // A weak fit near the prediction (part of the pattern hidden, doubled or off the
     // surface) is weighed by the fast search pass alone: a pose it finds within the gate
@@ -175,7 +254,7 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
     const bool chosen = f.ok && choose_against_prior(f, pred, dt, n);
     if (weak && !(chosen && beats_track(f))) {
       e.source = "track";
-      return take(std::move(e));
+      return take(std::move(e), true);
     }
     if (!f.ok) return f;
     if (!chosen) {
@@ -190,11 +269,15 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp) {
       none.cpu_time_s = f.cpu_time_s;
       return none;
     }
-    return take(std::move(f));
+    return take(std::move(f), false);
   }
   PoseEstimate f = est_.estimate(points);
   last_search_ = timestamp;
-  if (f.ok) weigh_twin(points, f, timestamp, 0.0, accept(f, timestamp));
+  if (f.ok) {
+    const bool fresh = accept(f, timestamp);
+    weigh_twin(points, f, timestamp, 0.0, fresh);
+    resolve_phase(points, f, true, false, f.T_viewer_projector, timing);
+  }
   return f;
 }
 

@@ -38,17 +38,24 @@ def builtin_patterns() -> list[str]:
     return sorted(p.stem for p in _PATTERNS_DIR.glob("*.json") if p.stem != "devices")
 
 
-def _builtin(name: str, phase: str = "") -> PatternModel:
+def _builtin(name: str, phase: str | None = None) -> PatternModel:
     path = _PATTERNS_DIR / f"{name}.json"
     if name == "devices" or not path.is_file():
         raise ValueError(
             f"no built-in pattern model named {name!r}; available: {', '.join(builtin_patterns())}"
         )
-    return PatternModel.from_file(str(path), phase)
+    if phase is not None:
+        return PatternModel.from_file(str(path), phase)
+    model = PatternModel.from_file(str(path))
+    return model.select("all") if "all" in model.phases else model
 
 
 PatternModel.builtin = staticmethod(_builtin)
-PatternModel.builtin.__doc__ = "Load a pattern model shipped with the package, e.g. 'iphone-lidar'."
+PatternModel.builtin.__doc__ = (
+    "Load a pattern model shipped with the package, e.g. 'iphone-lidar'. By default the "
+    "emitter as it is: the whole lattice ('all', every emission phase) when the file lists "
+    "it, so frames of any phase or mix match; `phase` selects one (e.g. 'rows-2-6-10-14')."
+)
 
 from ._core import DeviceModel, PoseEstimate, Tracker, estimate_pose  # noqa: E402
 from .pose import builtin_devices  # noqa: E402

@@ -1,6 +1,8 @@
 #include <pybind11/eigen.h>
 #include <pybind11/stl.h>
 
+#include <map>
+
 #include "bindings.h"
 #include "patterntrack/pattern_model.h"
 
@@ -12,13 +14,48 @@ void bind_pattern(py::module_& m) {
   py::register_exception<PatternModelError>(m, "PatternModelError", PyExc_ValueError);
 
   py::class_<PatternModel>(m, "PatternModel",
-                           "A peer emitter's dot pattern (one emission phase), loaded and "
-                           "validated from a JSON model file.")
+                           "A peer emitter's dot pattern: one selection (an emission phase, or "
+                           "'all' for the whole lattice) of a JSON model file, validated on load.")
       .def_static("from_file", &PatternModel::from_file, py::arg("path"), py::arg("phase") = "",
-                  "Load and validate a pattern model file; raises PatternModelError (a "
-                  "ValueError) naming the file and the problem.")
+                  "Load and validate a pattern model file and select `phase` (empty: the "
+                  "file's default phase; 'all': the whole lattice in lattice order); raises "
+                  "PatternModelError (a ValueError) naming the file and the problem.")
+      .def("select", &PatternModel::select, py::arg("phase"),
+           "The same file's model with another selection (a phase name or 'all').")
       .def_property_readonly("name", &PatternModel::name)
       .def_property_readonly("phase", &PatternModel::phase_name)
+      .def_property_readonly("format", &PatternModel::format)
+      .def_property_readonly("default_phase", &PatternModel::default_phase)
+      .def_property_readonly(
+          "phases",
+          [](const PatternModel& p) {
+            std::vector<std::string> names;
+            for (const PatternPhase& ph : p.phases()) names.push_back(ph.name);
+            return names;
+          },
+          "Names of the file's selections, in file order.")
+      .def_property_readonly(
+          "phase_names",
+          [](const PatternModel& p) {
+            std::map<int, std::string> names;
+            for (const PatternPhase& ph : p.phases())
+              if (ph.index >= 0) names[ph.index] = ph.name;
+            return names;
+          },
+          "{emission phase index: selection name} of the single-phase selections.")
+      .def_property_readonly(
+          "phase_index",
+          [](const PatternModel& p) {
+            Eigen::VectorXi out(p.size());
+            for (std::size_t i = 0; i < p.size(); ++i) out[i] = p.dots()[i].phase;
+            return out;
+          },
+          "(N,) int: emission phase index of each dot (row % 4 for the iPhone), -1 when "
+          "the file does not give phases (format 1).")
+      .def_property_readonly("phase_indices", &PatternModel::phase_indices,
+                             "Emission phase indices the selected dots belong to, sorted.")
+      .def_property_readonly("lattice_phase_indices", &PatternModel::lattice_phase_indices,
+                             "Emission phase indices the lattice has, sorted (empty: format 1).")
       .def_property_readonly(
           "rays", [](const PatternModel& p) -> Eigen::MatrixX3d { return p.rays().transpose(); },
           "(N, 3) float64 unit rays in the emitter frame (x right, y down, z forward).")

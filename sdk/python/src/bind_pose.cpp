@@ -192,6 +192,16 @@ void bind_pose(py::module_& m) {
       .def_property_readonly(
           "raw_t", [](const PoseEstimate& e) { return vec(e.raw_T_viewer_projector.t); },
           "Tracker: unsmoothed measurement position, metres.")
+      .def_readonly("matched_phases", &PoseEstimate::matched_phases,
+                    "Emission phase indices of the matched dots, sorted.")
+      .def_readonly("phase_shifts", &PoseEstimate::phase_shifts,
+                    "Row shifts of the labels that explain the frame as well (0, this "
+                    "estimate, first); one entry: the absolute phase is known.")
+      .def_readonly("possible_phases", &PoseEstimate::possible_phases,
+                    "For each of phase_shifts, the phases the frame then shows.")
+      .def_property_readonly(
+          "phase_resolved", [](const PoseEstimate& e) { return e.possible_phases.size() == 1; },
+          "True when one absolute labelling of the phases explains the frame (or the track).")
       .def_readonly("squares_tried", &PoseEstimate::squares_tried)
       .def_readonly("hypotheses", &PoseEstimate::hypotheses)
       .def_readonly("time_s", &PoseEstimate::time_s, "solver wall time, seconds")
@@ -289,17 +299,36 @@ void bind_pose(py::module_& m) {
            "pose before re-acquiring; alpha, beta: smoothing gains.")
       .def(
           "update",
-          [](Tracker& trk, const py::object& points, double timestamp) {
+          [](Tracker& trk, const py::object& points, double timestamp, const py::object& timing) {
             const Eigen::Matrix3Xd P = to_points(points);
             if (!std::isfinite(timestamp)) throw py::value_error("timestamp is not finite");
+            pose::FrameTiming ft;
+            if (!timing.is_none()) {
+              std::pair<long long, long long> label;
+              try {
+                label = timing.cast<std::pair<long long, long long>>();
+              } catch (const py::cast_error&) {
+                throw py::value_error(
+                    "timing: expected (emitter_track, emission_index), two ints >= 0");
+              }
+              if (label.first < 0 || label.second < 0 || label.first > INT32_MAX)
+                throw py::value_error("timing: emitter_track and emission_index must be >= 0");
+              ft.emitter_track = static_cast<int>(label.first);
+              ft.emission_index = label.second;
+            }
             py::gil_scoped_release release;
-            return trk.update(P, timestamp);
+            return trk.update(P, timestamp, ft);
           },
-          py::arg("points"), py::arg("timestamp"),
-          "Feed one frame: points (N, 3) metres, viewer frame; timestamp in seconds. Returns "
-          "a PoseEstimate with the smoothed pose (raw_R, raw_t: the measurement).")
+          py::arg("points"), py::arg("timestamp"), py::arg("timing") = py::none(),
+          "Feed one frame: points (N, 3) metres, viewer frame; timestamp in seconds; timing: "
+          "optional (emitter_track, emission_index) label of the frame from the module. "
+          "Returns a PoseEstimate with the smoothed pose (raw_R, raw_t: the measurement).")
       .def("reset", &Tracker::reset)
-      .def_property_readonly("tracking", &Tracker::tracking);
+      .def_property_readonly("tracking", &Tracker::tracking)
+      .def_property_readonly("phase_shifts", &Tracker::phase_shifts,
+                             "Row shifts of the track's labels still possible (0: as tracked).")
+      .def_property_readonly("phase_resolved", &Tracker::phase_resolved,
+                             "True once the track's absolute phase is known.");
 
   py::class_<pose::DeviceModel>(m, "DeviceModel",
                                 "Where a peer device's projector sits on the device "

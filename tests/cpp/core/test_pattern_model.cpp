@@ -154,3 +154,49 @@ TEST(PatternModel, UnknownPhaseIsRefused) {
 }
 
 }  // namespace
+
+TEST(PatternModel, FourPhasesOfRowsModFourAndTheWholeLattice) {
+  const auto all = pt::PatternModel::from_file(kIphone, "all");
+  EXPECT_EQ(all.format(), "patterntrack-pattern/2");
+  ASSERT_EQ(all.size(), 576u);
+  EXPECT_EQ(all.squares().size(), 4u * 81u);
+  EXPECT_EQ(all.phase_indices(), (std::vector<int>{0, 1, 2, 3}));
+  for (std::size_t i = 0; i < all.size(); ++i) {
+    EXPECT_EQ(all.dots()[i].lattice_id, static_cast<int>(i));  // lattice order
+    EXPECT_EQ(all.dots()[i].phase, all.dots()[i].row % 4);
+  }
+  int singles = 0;
+  for (const auto& ph : all.phases()) {
+    if (ph.index < 0) continue;
+    ++singles;
+    const auto m = all.select(ph.name);
+    EXPECT_EQ(m.size(), 144u);
+    EXPECT_EQ(m.phase_indices(), (std::vector<int>{ph.index}));
+    EXPECT_EQ(m.squares().size(), 81u);
+  }
+  EXPECT_EQ(singles, 4);
+  EXPECT_EQ(all.select(all.default_phase()).phase_name(), "rows-2-6-10-14");
+}
+
+TEST(PatternModel, FormatOneStillLoadsWithoutPhaseIndices) {
+  auto j = nlohmann::json::parse(read_text(kIphone));
+  j["format"] = "patterntrack-pattern/1";
+  for (auto& d : j["lattice"]) d.erase("phase");
+  nlohmann::json kept = nlohmann::json::array();
+  for (const auto& p : j["phases"])
+    if (p["name"] == j["default_phase"]) kept.push_back(p);
+  j["phases"] = kept;
+  const auto m = pt::PatternModel::from_json_text(j.dump(), "old.json");
+  EXPECT_EQ(m.size(), 144u);
+  EXPECT_TRUE(m.phase_indices().empty());
+  for (const auto& d : m.dots()) EXPECT_EQ(d.phase, -1);
+}
+
+TEST(PatternModel, PhaseEntryMustHoldExactlyItsPhase) {
+  auto err = error_after([](auto& j) { j["phases"][1]["lattice_ids"][0] = 0; });
+  EXPECT_NE(err.find("is dot 0 of phase 0, not 1"), std::string::npos) << err;
+  err = error_after([](auto& j) { j["lattice"][9].erase("phase"); });
+  EXPECT_NE(err.find("lattice[9] has no \"phase\""), std::string::npos) << err;
+  err = error_after([](auto& j) { j["default_phase"] = "rows-9"; });
+  EXPECT_NE(err.find("is not a listed phase"), std::string::npos) << err;
+}

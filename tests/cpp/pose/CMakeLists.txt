@@ -7,3 +7,5 @@ target_include_directories(test_pose_estimator PRIVATE ${PROJECT_SOURCE_DIR}/sdk
 pt_add_gtest(test_pose_tracker SOURCES test_tracker.cpp LIBS pt_pose)
 target_include_directories(test_pose_tracker PRIVATE ${PROJECT_SOURCE_DIR}/sdk/pose/bench)
 pt_add_gtest(test_pose_pattern_index SOURCES test_pattern_index.cpp LIBS pt_pose)
+pt_add_gtest(test_pose_phases SOURCES test_phases.cpp LIBS pt_pose)
+target_include_directories(test_pose_phases PRIVATE ${PROJECT_SOURCE_DIR}/sdk/pose/bench)

@@ -129,7 +129,8 @@ def surface_preset(name: str) -> SurfacePreset:
 
 @dataclass(frozen=True)
 class Emitter:
-    """The peer's LiDAR dot emitter (one emission phase).
+    """The peer's LiDAR dot emitter (power and beam of one emission; which phase each
+    emission lights and when: sim.emitter_timing and phase_row_weights).
 
     power_per_dot_w: average optical power of one dot during the emission window.
       Class 1 at 940 nm allows ~1.2 mW average for a small source (IEC 60825-1:
@@ -417,6 +418,21 @@ def row_weights(height: int, sensor: Sensor, pulse_start_s: float, pulse_s: floa
     lo = np.maximum(start, pulse_start_s)
     hi = np.minimum(start + sensor.exposure_s, pulse_start_s + pulse_s)
     return np.clip(hi - lo, 0.0, None) / pulse_s
+
+
+def phase_row_weights(height: int, sensor: Sensor, timing, frame_start_s: float) -> np.ndarray:
+    """(phase_count, H) energy each row integrates of each emission phase, in full
+    pulses times the phase's brightness, for a frame whose first row starts its
+    exposure at `frame_start_s` on the emitter's clock. `timing` is a
+    sim.emitter_timing.EmitterTiming (one phase per emission, in its rotation
+    order): a long exposure holds several phases, each with its own weight, and a
+    pulse during the readout lights only a band of rows of its phase."""
+    w = np.zeros((timing.phase_count, height))
+    t1 = frame_start_s + (height - 1) * sensor.row_time_s + sensor.exposure_s
+    for _index, phase, start in timing.emissions(frame_start_s, t1):
+        rows = row_weights(height, sensor, start - frame_start_s, timing.pulse_s)
+        w[phase] += timing.brightness[phase] * rows
+    return w
 
 
 @dataclass

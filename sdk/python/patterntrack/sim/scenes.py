@@ -309,7 +309,9 @@ def simulate(
     if isinstance(scene, str):
         scene = scene_by_name(scene)
     opts = options or SceneOptions()
-    model = model or pt.PatternModel.builtin("iphone-lidar")
+    if model is None:  # the emitter shows one phase per frame: the model's default one
+        lattice = pt.PatternModel.builtin("iphone-lidar")
+        model = lattice.select(lattice.default_phase)
     camera = opts.camera()
     sensor = opts.sensor_model()
     emitter = opts.emitter

@@ -25,10 +25,13 @@ struct CandidateSquareOptions {
   int neighbours = 6;           // nearest neighbours considered per dot
   double min_angle_deg = 55.0;  // angle between the two sides at the corner
   double max_angle_deg = 125.0;
-  double max_side_ratio = 2.0;       // adjacent sides
-  double max_opposite_ratio = 1.6;   // opposite sides (trapezoids)
-  double fourth_tolerance = 0.3;     // of the mean side, for the predicted fourth corner
-  double planarity_tolerance = 0.2;  // of the mean side
+  double max_side_ratio = 2.0;           // adjacent sides
+  double max_opposite_ratio = 1.6;       // opposite sides (trapezoids)
+  double fourth_tolerance = 0.3;         // of the mean side, for the predicted fourth corner
+  double planarity_tolerance = 0.2;      // of the mean side
+  bool mixed_phases = false;             // also look for squares of one phase in a mix
+  int mixed_neighbours = 18;             // ... among this many neighbours,
+  double mixed_centre_tolerance = 0.18;  // ... rejecting a dot this near the centre
   std::size_t max_candidates = 64;
 };
 

@@ -18,12 +18,24 @@
 // alternatives, and a thorough pass also expands the best (class, ordering)
 // pairs to every member. A fast pass (one square, few refinements) settles most
 // frames; the thorough pass runs only when it does not (SearchEffort).
+// Emission phases: a model of several phases (the whole lattice, "all") is
+// searched through one of its phases (its default phase: squares of any phase
+// are that phase's squares moved by some rows), each quick result is then
+// refined against every model dot, and a phase sweep tries the best moved by
+// the index's phase shifts. The estimate lists the phases its matches belong to
+// and, from the same shifts screened against the frame, which absolute
+// labellings explain it as well (within phase_margin per dot): one phase alone fits all
+// four, since a one-row shift looks like a 1.1-2.3 deg turn of the projector;
+// the minigrid gaps rule out shifts that carry a mix or the whole lattice
+// across them. When several remain, the one showing the model's default phase
+// is returned (a fixed convention; a tracker resolves the rest over time).
 // Ambiguity is score(runner-up) / score(best) with score = 1 / refined cost,
 // in [0, 1]; near 1 means one frame cannot tell them apart (the near-180-degree
 // roll twin or a minigrid shift) and the runner-up is returned for a tracker.
 #pragma once
 
 #include <Eigen/Core>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -70,9 +82,21 @@ struct EstimatorOptions {
   // frame unsettled (see good_fraction, settled_cost), and both answers compete.
   SearchEffort fast{1, 8, 0, 2, 1};
   SearchEffort thorough{3, 32, 10, 10, 3};
-  int relabel_radius = 4;           // sweep: twin x lattice shifts up to this many dots
-  int relabel_refine = 3;           // ... best screened relabellings refined from scratch,
-  double relabel_margin = 20.0;     // ... if screened within this of the best (sigma^2 summed)
+  int relabel_radius = 4;        // sweep: twin x lattice shifts up to this many dots
+  int relabel_refine = 3;        // ... best screened relabellings refined from scratch,
+  double relabel_margin = 20.0;  // ... if screened within this of the best (sigma^2 summed)
+  // Phase shifts screened within this of the best (sigma^2 per dot) explain the
+  // frame as well: the absolute phase stays open between them. Per dot, as what
+  // tells one phase from the next in a single-phase frame is the sphere map's
+  // slight distortion (~1 sigma^2 per dot with an exact model), which an emitter a
+  // milliradian off its model swamps; a shift across a minigrid gap costs ~10.
+  double phase_margin = 2.5;
+  // A phase is among matched_phases when it holds this many of the matches and share.
+  int min_phase_dots = 4;
+  double min_phase_share = 0.08;
+  // pitch units: inlier RMS of an accepted pose for a model of several phases, whose
+  // dots sit ~0.6 pitch apart (random matches there leave ~0.16 pitch RMS).
+  double lattice_max_rms = 0.11;
   double distinct_position = 0.02;  // metres: hypotheses closer than this and
   double distinct_angle = 0.035;    // radians: ... this are the same solution
   CandidateSquareOptions squares;
@@ -96,6 +120,12 @@ struct PoseEstimate {
   std::vector<int> runner_up_matches;
   std::string source = "search";  // "search", "track" (from the prior) or "runner-up"
   Rigid raw_T_viewer_projector;   // the tracker's unsmoothed measurement
+  // Emission phases of the matched dots (sorted), and each labelling that explains
+  // the frame as well: the rows it moves every label by (0, the estimate's own,
+  // first) and the phases it then shows. One entry: the absolute phase is known.
+  std::vector<int> matched_phases;
+  std::vector<int> phase_shifts;
+  std::vector<std::vector<int>> possible_phases;
   int squares_tried = 0;
   int hypotheses = 0;       // P4P hypotheses scored
   double time_s = 0.0;      // wall time of the call, seconds
@@ -113,8 +143,15 @@ class PoseEstimator {
   PoseEstimate estimate(const Eigen::Matrix3Xd& points, bool thorough_if_unsettled = true) const;
 
   // Local solution from a prior pose (no search): match, refine, validate.
+  // report_phases: also screen the phase shifts (matched_phases, phase_shifts,
+  // possible_phases; otherwise only matched_phases is set).
   PoseEstimate refine_from(const Eigen::Matrix3Xd& points, const Rigid& T_viewer_projector,
-                           double first_tolerance) const;
+                           double first_tolerance, bool report_phases = true) const;
+
+  // The estimate e relabelled by `rows` phase rows (one of e.phase_shifts), refined
+  // and validated like refine_from, with its phases reported; ok = false when no
+  // phase shift moves by that many rows or it does not explain the frame.
+  PoseEstimate phase_shifted(const Eigen::Matrix3Xd& points, const PoseEstimate& e, int rows) const;
 
   // The roll twin of an estimate (its raw_T_viewer_projector and matches), refined
   // and validated like refine_from; ok = false when the pattern has no twin.
@@ -127,6 +164,10 @@ class PoseEstimator {
                                const Rigid& T_viewer_projector) const;
 
   const PatternIndex& index() const { return index_; }
+  // The index the search's squares come from: one phase of a multi-phase model.
+  const PatternIndex& search_index() const { return search_index_ ? *search_index_ : index_; }
+  // Emission phase index the estimate prefers when the frame cannot tell (-1: none).
+  int preferred_phase() const { return preferred_phase_; }
   const EstimatorOptions& options() const { return opt_; }
 
  private:
@@ -149,9 +190,30 @@ class PoseEstimator {
   // Fills est from a refined result and accepts it (ok) or says why not; `what` names
   // the result in the reason ("best pose", "refined prior", "twin").
   void take(const RefineResult& r, const std::string& what, PoseEstimate& est) const;
-  int coarse_needed(int n) const;  // dots a coarse hypothesis must explain
+  int coarse_needed(int n) const;                  // dots a coarse hypothesis must explain
+  CandidateSquareOptions squares_options() const;  // opt_.squares, for mixes when multi-phase
+  // A search-index result as a result over all model dots (refined against them).
+  RefineResult lift(const Eigen::Matrix3Xd& points, const RefineResult& q) const;
+  // The phase shifts of b screened against the frame: (screened cost, shift index;
+  // -1 for b itself), sorted by cost; empty for a model of one phase.
+  std::vector<std::pair<double, int>> screen_phase_shifts(const Eigen::Matrix3Xd& points,
+                                                          const RefineResult& b) const;
+  // b's matches moved by phase shift k (-1 where a dot leaves the lattice).
+  std::vector<int> phase_relabel(const RefineResult& b, int k) const;
+  // b relabelled by phase shift k, LM on those labels, then refined.
+  RefineResult refine_phase_shift(const Eigen::Matrix3Xd& points, const RefineResult& b,
+                                  int k) const;
+  // The best's phase shifts refined when screened within relabel_margin, into `full`.
+  void phase_sweep(const Eigen::Matrix3Xd& points, std::vector<RefineResult>& full) const;
+  // Fills matched_phases, and (report) phase_shifts and possible_phases of est, whose
+  // result is r; with prefer, switches r to the labelling showing preferred_phase()
+  // when the frame allows it (returns true when it did).
+  bool report_phases(const Eigen::Matrix3Xd& points, RefineResult& r, PoseEstimate& est,
+                     bool report, bool prefer) const;
 
   PatternIndex index_;
+  std::shared_ptr<const PatternIndex> search_index_;  // null: the model has one phase
+  int preferred_phase_ = -1;
   EstimatorOptions opt_;
 };
 

@@ -36,9 +36,22 @@
 // twin) are refined, and the best wins when its refined cost is lower by
 // research_margin. A frame the track fits poorly (research_cost) gets the full
 // search instead, judged the same way.
+//
+// Absolute phase (models of several emission phases, e.g. the whole lattice):
+// one frame of one phase fits every absolute labelling (PoseEstimate::
+// phase_shifts). The track keeps its labels from frame to frame, so the shifts
+// that stay possible are those every frame of the track allows: as the emitter
+// rotates through its phases, a shift that would carry some frame's phase across
+// a minigrid gap drops out; once one shift is left the track moves onto it
+// (source "phase") and is resolved. An optional timing label per frame (emitter
+// track id and emission index, from the module) ties the absolute phase to the
+// emission index once resolved, so a track that is lost and re-acquired, or a
+// frame the search alone labels, takes the known phase at once.
 #pragma once
 
 #include <Eigen/Core>
+#include <map>
+#include <vector>
 
 #include "patterntrack/pose/pose_estimator.h"
 
@@ -75,6 +88,16 @@ struct TrackerOptions {
   // a relabelling (the roll twin or a lattice shift), not motion: the filter restarts
   // from it instead of blending the jump into pose and velocity.
   double max_turn_rate = 6.0;
+  bool resolve_phase = true;  // see "Absolute phase" above
+};
+
+// The module's timing label of a frame: which emitter it saw (track id, >= 0) and
+// the emission index of that emitter's pulse train the exposure held (one phase per
+// emission, in the emitter's fixed rotation order). -1: not known.
+struct FrameTiming {
+  int emitter_track = -1;
+  long long emission_index = -1;
+  bool known() const { return emitter_track >= 0 && emission_index >= 0; }
 };
 
 class Tracker {
@@ -83,9 +106,14 @@ class Tracker {
                    EstimatorOptions estimator = {});
 
   // Throws std::invalid_argument on non-finite points or timestamp.
-  PoseEstimate update(const Eigen::Matrix3Xd& points, double timestamp);
+  PoseEstimate update(const Eigen::Matrix3Xd& points, double timestamp,
+                      const FrameTiming& timing = {});
   void reset() { have_ = false; }
   bool tracking() const { return have_; }
+  // Row shifts of the track's labels still possible (0: as tracked); one entry, 0,
+  // when the absolute phase is resolved or the model has one phase.
+  const std::vector<int>& phase_shifts() const { return phase_rows_; }
+  bool phase_resolved() const { return phase_rows_.size() == 1; }
   const PoseEstimator& estimator() const { return est_; }
 
  private:
@@ -100,6 +128,10 @@ class Tracker {
   bool accept(PoseEstimate& e, double timestamp);
   void weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double timestamp, double dt,
                   bool fresh);
+  // The absolute phase bookkeeping of an accepted estimate (see above); may move the
+  // track onto another labelling. `continued`: e kept the track's labels.
+  void resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, bool fresh, bool continued,
+                     const Rigid& pred, const FrameTiming& timing);
 
   PoseEstimator est_;
   TrackerOptions opt_;
@@ -113,6 +145,8 @@ class Tracker {
   double evidence_ = 0.0;                        // summed cost(twin) - cost(track), sigma^2
   double twin_quiet_until_ = -1e300;
   double last_search_ = -1e300;
+  std::vector<int> phase_rows_{0};
+  std::map<int, int> phase_of_emission_;  // emitter track: phase - emission index, mod phases
 };
 
 }  // namespace pt::pose
