@@ -20,7 +20,7 @@ def peer_dots(R, t, plane_n=(0.0, 0.0, 1.0), plane_d=0.8):
     import patterntrack as pt
     from patterntrack.camera import Camera
 
-    rays = pt.PatternModel.builtin("iphone-lidar").rays @ np.asarray(R).T
+    rays = pt.PatternModel.builtin("iphone-lidar", "rows-2-6-10-14").rays @ np.asarray(R).T
     n = np.asarray(plane_n, float)
     s = (plane_d - n @ np.asarray(t)) / (rays @ n)
     pts = np.asarray(t) + rays * s[:, None]

@@ -17,7 +17,7 @@ from patterntrack.sim.geometry import (
     visible_dots,
 )
 
-MODEL = pt.PatternModel.builtin("iphone-lidar")
+MODEL = pt.PatternModel.builtin("iphone-lidar", "rows-2-6-10-14")  # one phase
 CAM = Camera.module_ir()
 # a wall y = 0 facing -y (towards the devices), 3 x 2.4 m
 WALL = Surface(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 0, 1.0]), (1.5, 1.2), "white-wall")

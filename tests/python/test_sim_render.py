@@ -20,7 +20,7 @@ from patterntrack.sim.render import (
     vignetting,
 )
 
-MODEL = pt.PatternModel.builtin("iphone-lidar")
+MODEL = pt.PatternModel.builtin("iphone-lidar", "rows-2-6-10-14")  # one phase
 CAM = Camera.module_ir()
 SENSOR = Sensor()
 EMITTER = Emitter()

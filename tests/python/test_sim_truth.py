@@ -13,7 +13,7 @@ from patterntrack.sim.scenes import (
     write_simulation,
 )
 
-MODEL = pt.PatternModel.builtin("iphone-lidar")
+MODEL = pt.PatternModel.builtin("iphone-lidar", "rows-2-6-10-14")  # the phase the sim shows
 
 # Noise off, no ambient light, no dark current, a 16-bit ADC: the image holds the
 # dots' energy alone, finely quantised, so centroids can be measured from the PNG.

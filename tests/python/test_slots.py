@@ -15,7 +15,7 @@ from patterntrack.slots import (
 )
 
 K = np.array([[450.0, 0, 320], [0, 450.0, 180], [0, 0, 1]])
-RAYS = pt.PatternModel.builtin("iphone-lidar").rays
+RAYS = pt.PatternModel.builtin("iphone-lidar", "rows-2-6-10-14").rays
 
 
 def _rot(rx: float, ry: float, rz: float) -> np.ndarray:
