@@ -83,7 +83,9 @@ def register(sub) -> None:
     p.add_argument(
         "--phases-per-cycle", type=int, default=1, help="'cycle': 1 or 4 emissions per cycle"
     )
-    p.add_argument("--exposure-ms", type=float, default=1.0, help="'cycle': exposure per frame, ms")
+    p.add_argument(
+        "--exposure-ms", type=float, default=10.0, help="'cycle': exposure per frame, ms"
+    )
     p.add_argument(
         "--timing-label", action="store_true", help="'cycle': pass the tracker the timing label"
     )
