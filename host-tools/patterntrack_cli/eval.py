@@ -172,6 +172,8 @@ def track_cell(cell, folder: Path, dot_frames: list[dict]) -> list[FrameRecord]:
     from patterntrack.capture import Capture, truth_peers
 
     model = pt.PatternModel.builtin("iphone-lidar")
+    # The simulated emitter shows the model's default phase (sim/scenes.py).
+    model = model.select(model.default_phase)
     tracker = pt.Tracker(model)
     cap = Capture(folder)
     frames = list(cap)

@@ -219,6 +219,8 @@ class Demo:
                 peers = [p for p in truth_peers(meta) if p.role == "peer"]
                 truth[m].append(peers[0] if peers else None)
         model = pt.PatternModel.builtin("iphone-lidar")
+        # The simulated emitter shows the model's default phase (sim/scenes.py).
+        model = model.select(model.default_phase)
         pairs = {
             (m, p): PairTrack(m, p, pt.Tracker(model))
             for m in range(self.n)
