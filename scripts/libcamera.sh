@@ -26,6 +26,7 @@ version=${version%%+*}
 
 options=(
   -Dbuildtype=release -Dwrap_mode=nodownload -Dlibdir=lib
+  -Dwerror=false # GCC 12 -Wrestrict false positive in libcamera's src/apps/common
   -Dcam=disabled -Dqcam=disabled -Dlc-compliance=disabled -Dgstreamer=disabled
   -Dv4l2=disabled -Dpycamera=disabled -Ddocumentation=disabled -Dtest=false
   -Dandroid=disabled -Dtracing=disabled -Dudev=disabled -Dlibdw=disabled
