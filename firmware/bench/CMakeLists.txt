@@ -9,3 +9,8 @@ if(OpenCV_FOUND)
   target_compile_definitions(pt_detector_bench PRIVATE PT_HAVE_OPENCV)
 endif()
 pt_target_defaults(pt_detector_bench)
+
+# Passive emitter lock on the camera and emitter timing models (simulator figures).
+add_executable(pt_emitter_lock_bench emitter_lock_bench.cpp)
+target_link_libraries(pt_emitter_lock_bench PRIVATE pt_emitter_sim)
+pt_target_defaults(pt_emitter_lock_bench)

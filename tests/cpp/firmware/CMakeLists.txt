@@ -8,3 +8,10 @@ if(TARGET pt_firmware)
   target_compile_definitions(test_firmware PRIVATE
     PT_FIRMWARE_EXAMPLE_CONFIG="${PROJECT_SOURCE_DIR}/firmware/system/patterntrackd.json")
 endif()
+if(TARGET pt_emitter_sim)
+  # Passive emitter lock: stages and closed loop on the timing models.
+  pt_add_gtest(test_emitter_lock
+    SOURCES test_emitter_timing_models.cpp test_emission_bands.cpp test_control_delay.cpp
+            test_passive_lock.cpp
+    LIBS pt_emitter_sim)
+endif()

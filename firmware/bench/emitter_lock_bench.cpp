@@ -1,0 +1,223 @@
+// Passive emitter lock on the camera and emitter timing models (simulator).
+//
+//   pt_emitter_lock_bench [--seeds N] [--seconds S]
+//
+// 1. Acquisition, one phone in view: frames until locked (the pulse inside
+//    the target exposure window and the lock's timing within 0.5 ms, for 10
+//    frames in a row), over N seeds (random start phase, clock offsets,
+//    control delay 5, 6 or 7 frames), per camera and emission hypothesis.
+// 2. Two phones, S seconds: the module's own phone and its peer. Lock time,
+//    then the share of 30 FPS frames that catch a clean pulse of the peer,
+//    overall and in the seconds the two emitters overlap.
+// 3. Three and four phones interleaved: each peer's clean catches per second.
+// Every figure comes from the simulator.
+#include <algorithm>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <string>
+#include <vector>
+
+#include "lock_simulation.h"
+
+namespace {
+
+using pt::sim::CameraKind;
+using pt::sim::EmissionOrder;
+
+double percentile(std::vector<double> v, double q) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  return v[static_cast<std::size_t>(q * static_cast<double>(v.size() - 1) + 0.5)];
+}
+
+// First frame of a run of `run` locked frames (frames counted from 1), or -1.
+int lock_frame(const std::vector<bool>& locked, int run) {
+  int streak = 0;
+  for (int i = 0; i < static_cast<int>(locked.size()); ++i) {
+    streak = locked[i] ? streak + 1 : 0;
+    if (streak == run) return i - run + 2;
+  }
+  return -1;
+}
+
+void acquisition(int seeds) {
+  std::printf("\n1. Acquisition, one phone (simulator): frames until locked, %d seeds\n", seeds);
+  std::printf("%-30s %-20s %9s %7s %5s %5s %9s\n", "camera", "emitter", "<=30 fr", "median", "p95",
+              "max", "delay ok");
+  for (CameraKind cam : {CameraKind::kOv5647, CameraKind::kOv5647Vga, CameraKind::kImx296}) {
+    for (EmissionOrder order : {EmissionOrder::kOnePhasePerCycle, EmissionOrder::kFourPhaseTrain}) {
+      std::vector<double> frames;
+      int within = 0, delay_ok = 0, never = 0;
+      for (int seed = 1; seed <= seeds; ++seed) {
+        auto s = pt::sim::standard_scenario(cam, order, 1, static_cast<uint32_t>(seed));
+        if (cam != CameraKind::kImx296) s.camera.control_delay_frames = 5 + seed % 3;
+        pt::sim::LockSimulation sim(s);
+        std::vector<bool> locked;
+        for (int n = 0; n < 120; ++n) locked.push_back(sim.step().locked);
+        const int at = lock_frame(locked, 10);
+        if (at < 0) ++never;
+        frames.push_back(at < 0 ? 1e9 : at);
+        within += at > 0 && at <= 30;
+        if (cam == CameraKind::kImx296 ||
+            sim.lock().control_delay_frames() == s.camera.control_delay_frames)
+          ++delay_ok;
+      }
+      std::printf("%-30s %-20s %8.1f%% %7.0f %5.0f %5s %8.1f%%\n", pt::sim::camera_name(cam),
+                  pt::sim::order_name(order), 100.0 * within / seeds, percentile(frames, 0.5),
+                  percentile(frames, 0.95),
+                  never ? ("-(" + std::to_string(never) + ")").c_str()
+                        : std::to_string(static_cast<int>(percentile(frames, 1.0))).c_str(),
+                  100.0 * delay_ok / seeds);
+    }
+  }
+}
+
+struct PeerRun {
+  int lock_at = -1;        // frame
+  int frames_after = 0;    // frames after the lock
+  int clean = 0;           // frames that caught a clean pulse of the chosen peer
+  int overlap_frames = 0;  // frames in which the two emitters' pulses were within 1.5 ms
+  int overlap_clean = 0;
+};
+
+// Module on phone 0 watching phone 1 (its own phone's dots are in view too).
+PeerRun two_phones(CameraKind cam, EmissionOrder order, uint32_t seed, int frames,
+                   bool force_overlap) {
+  auto s = pt::sim::standard_scenario(cam, order, 2, seed);
+  if (force_overlap) {
+    // The peer 50 ppm fast, starting behind the own phone by half what it
+    // gains over the run: their pulses meet mid-run.
+    s.emitters[0].clock_offset_ppm = 0;
+    s.emitters[0].drift_ppm_per_min = 0;
+    s.emitters[1].clock_offset_ppm = 50;
+    s.emitters[1].drift_ppm_per_min = 0;
+    const double gain_ns = 50e-6 * 1e9 * frames / 30.0;
+    s.emitters[1].first_cycle_ns = s.emitters[0].first_cycle_ns + static_cast<int64_t>(gain_ns / 2);
+  }
+  pt::sim::LockSimulation sim(s);
+  PeerRun r;
+  std::vector<bool> locked;
+  bool chosen = false;
+  pt::sim::EmitterTimingModel own(0, s.emitters[0]), peer(1, s.emitters[1]);
+  for (int n = 0; n < frames; ++n) {
+    const pt::sim::FrameRecord f = sim.step();
+    if (!chosen) {
+      // Peer identity is another stage's job: here the truth names the peer.
+      for (const auto& e : sim.lock().emitters()) {
+        if (sim.true_emitter_of(e.id) == 1) {
+          sim.lock().set_peers({e.id});
+          chosen = true;
+        }
+      }
+    }
+    const bool on_peer = chosen && f.true_emitter == 1;
+    locked.push_back(on_peer && f.locked);
+    if (r.lock_at < 0) {
+      const int at = lock_frame(locked, 10);
+      if (at > 0) r.lock_at = at;
+      continue;
+    }
+    ++r.frames_after;
+    const bool clean = on_peer && f.clean;
+    r.clean += clean;
+    // Overlap: some pulse of the own phone within 1.5 ms of the peer's pulse.
+    const auto p =
+        peer.emissions_overlapping(f.sensor_timestamp_ns - 40'000'000, f.sensor_timestamp_ns);
+    bool overlap = false;
+    for (const auto& e : p) {
+      for (const auto& o :
+           own.emissions_overlapping(e.start_ns - 1'500'000, e.start_ns + 1'500'000))
+        overlap |= std::llabs(o.start_ns - e.start_ns) < 1'500'000;
+    }
+    r.overlap_frames += overlap;
+    r.overlap_clean += overlap && clean;
+  }
+  return r;
+}
+
+void two_phone_study(int seeds, int seconds) {
+  const int frames = seconds * 30;
+  std::printf(
+      "\n2. Two phones, %d s at 30 FPS (simulator), %d seeds: lock time, clean catches of the "
+      "peer\n",
+      seconds, seeds);
+  std::printf("%-30s %-20s %-8s %10s %12s %12s %14s\n", "camera", "emitter", "start", "lock<=1s",
+              "lock med fr", "clean med", "clean overlap");
+  for (CameraKind cam : {CameraKind::kOv5647, CameraKind::kImx296}) {
+    for (EmissionOrder order : {EmissionOrder::kOnePhasePerCycle, EmissionOrder::kFourPhaseTrain}) {
+      for (bool force : {false, true}) {
+        std::vector<double> lock_at, clean;
+        int fast = 0, ov = 0, ov_clean = 0;
+        for (int seed = 1; seed <= seeds; ++seed) {
+          const PeerRun r = two_phones(cam, order, static_cast<uint32_t>(seed), frames, force);
+          lock_at.push_back(r.lock_at < 0 ? 1e9 : r.lock_at);
+          fast += r.lock_at > 0 && r.lock_at <= 30;
+          clean.push_back(r.frames_after ? 100.0 * r.clean / r.frames_after : 0);
+          ov += r.overlap_frames;
+          ov_clean += r.overlap_clean;
+        }
+        std::printf("%-30s %-20s %-8s %9.1f%% %12.0f %11.1f%% %13.1f%%\n",
+                    pt::sim::camera_name(cam), pt::sim::order_name(order),
+                    force ? "overlap" : "random", 100.0 * fast / seeds, percentile(lock_at, 0.5),
+                    percentile(clean, 0.5), ov ? 100.0 * ov_clean / ov : 0.0);
+      }
+    }
+  }
+}
+
+void crowd_study(int seeds, int seconds) {
+  const int frames = seconds * 30;
+  std::printf(
+      "\n3. Peers interleaved, %d s (simulator), %d seeds: clean catches per second per peer\n",
+      seconds, seeds);
+  std::printf("%-30s %-20s %7s %12s %12s\n", "camera", "emitter", "phones", "median /s",
+              "worst /s");
+  for (CameraKind cam : {CameraKind::kOv5647, CameraKind::kImx296}) {
+    for (EmissionOrder order : {EmissionOrder::kOnePhasePerCycle, EmissionOrder::kFourPhaseTrain}) {
+      for (int phones : {3, 4}) {
+        std::vector<double> rates;
+        for (int seed = 1; seed <= seeds; ++seed) {
+          auto s = pt::sim::standard_scenario(cam, order, phones, static_cast<uint32_t>(seed));
+          pt::sim::LockSimulation sim(s);
+          std::vector<int> clean(phones, 0);
+          for (int n = 0; n < frames; ++n) {
+            const pt::sim::FrameRecord f = sim.step();
+            // Counted from the second second on (the first is acquisition).
+            if (n >= 30 && f.clean && f.true_emitter >= 0) ++clean[f.true_emitter];
+          }
+          // Phone 0 carries the module; the others are its peers.
+          for (int p = 1; p < phones; ++p) rates.push_back(clean[p] / (seconds - 1.0));
+        }
+        std::printf("%-30s %-20s %7d %12.1f %12.1f\n", pt::sim::camera_name(cam),
+                    pt::sim::order_name(order), phones, percentile(rates, 0.5),
+                    percentile(rates, 0.0));
+      }
+    }
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int seeds = 200, seconds = 30;
+  for (int i = 1; i + 1 < argc; i += 2) {
+    if (!std::strcmp(argv[i], "--seeds"))
+      seeds = std::atoi(argv[i + 1]);
+    else if (!std::strcmp(argv[i], "--seconds"))
+      seconds = std::atoi(argv[i + 1]);
+    else {
+      std::fprintf(stderr, "usage: pt_emitter_lock_bench [--seeds N] [--seconds S]\n");
+      return 2;
+    }
+  }
+  if (seeds < 1 || seconds < 2) {
+    std::fprintf(stderr, "pt_emitter_lock_bench: --seeds >= 1, --seconds >= 2\n");
+    return 2;
+  }
+  std::printf("Passive emitter lock, simulator figures (camera and emitter timing models)\n");
+  acquisition(seeds);
+  two_phone_study(std::max(1, seeds / 10), seconds);
+  crowd_study(std::max(1, seeds / 20), seconds);
+  return 0;
+}

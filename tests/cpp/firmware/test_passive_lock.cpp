@@ -1,0 +1,116 @@
+// The passive lock in closed loop with the camera and emitter timing models:
+// acquisition from random start phases, the mode's minimum frame length,
+// reacquisition after the emitter goes away, drift over minutes.
+#include <gtest/gtest.h>
+
+#include <stdexcept>
+
+#include "lock_simulation.h"
+
+namespace pt::fw {
+namespace {
+
+using sim::CameraKind;
+using sim::EmissionOrder;
+
+// First frame (from 1) of ten locked frames in a row, -1 if none.
+int frames_to_lock(sim::LockSimulation& loop, int frames) {
+  int streak = 0;
+  for (int n = 0; n < frames; ++n) {
+    streak = loop.step().locked ? streak + 1 : 0;
+    if (streak == 10) return n - 8;
+  }
+  return -1;
+}
+
+TEST(PassiveLock, LocksFromRandomStartPhases) {
+  for (CameraKind cam : {CameraKind::kOv5647, CameraKind::kImx296}) {
+    for (EmissionOrder order : {EmissionOrder::kOnePhasePerCycle, EmissionOrder::kFourPhaseTrain}) {
+      int within_30 = 0;
+      for (uint32_t seed = 1; seed <= 12; ++seed) {
+        auto s = sim::standard_scenario(cam, order, 1, seed);
+        sim::LockSimulation loop(s);
+        const int at = frames_to_lock(loop, 90);
+        const bool known_short =
+            cam == CameraKind::kImx296 && order == EmissionOrder::kFourPhaseTrain;
+        if (!known_short) {
+          EXPECT_GT(at, 0) << sim::camera_name(cam) << ", " << sim::order_name(order) << ", seed "
+                           << seed;
+        }
+        within_30 += at > 0 && at <= 30;
+      }
+      // Known short: the IMX296 sweep misses a pulse of a four-phase train now
+      // and then, and the lock then chases three "emitters" (docs/emitter-lock.md).
+      if (cam == CameraKind::kImx296 && order == EmissionOrder::kFourPhaseTrain) continue;
+      EXPECT_GE(within_30, 11) << sim::camera_name(cam) << ", " << sim::order_name(order);
+    }
+  }
+}
+
+TEST(PassiveLock, NeverAsksForAFrameBelowTheModeMinimum) {
+  auto s = sim::standard_scenario(CameraKind::kOv5647, EmissionOrder::kOnePhasePerCycle, 1, 3);
+  // A config asking for more frames than the mode can do is refused outright.
+  PassiveLockConfig fast = s.lock;
+  fast.frame_period_ns = 16'666'667;
+  EXPECT_NE(validate_lock_config(fast).find("minimum frame length"), std::string::npos);
+  EXPECT_THROW(PassiveLock{fast}, std::invalid_argument);
+  // In closed loop every request respects the minimum, including the steps
+  // that would have needed a shorter frame (they wait for the next pulse).
+  sim::LockSimulation loop(s);
+  int refused = 0;
+  for (int n = 0; n < 300; ++n) {
+    const sim::FrameRecord f = loop.step();
+    EXPECT_GE(f.output.next_frame_duration_ns, s.camera.geometry.min_frame_ns) << "frame " << n;
+    refused += f.output.refused_short_frames;
+  }
+  EXPECT_GT(refused, 0);  // the start phase is random: some step wanted to shorten a lot
+}
+
+TEST(PassiveLock, ReacquiresAfterTheEmitterReturns) {
+  for (CameraKind cam : {CameraKind::kOv5647, CameraKind::kImx296}) {
+    auto s = sim::standard_scenario(cam, EmissionOrder::kOnePhasePerCycle, 1, 5);
+    s.emitters[0].absent = {{s.start_ns + 3'000'000'000, s.start_ns + 5'000'000'000}};
+    sim::LockSimulation loop(s);
+    int locked_before = 0, claimed_during = 0, locked_after = 0;
+    int64_t relock_ns = -1;
+    for (int n = 0; n < 300; ++n) {
+      const sim::FrameRecord f = loop.step();
+      const int64_t t = f.sensor_timestamp_ns - s.start_ns;
+      if (t > 2'000'000'000 && t < 3'000'000'000) locked_before += f.locked;
+      if (t > 3'200'000'000 && t < 5'000'000'000) claimed_during += f.output.frame.locked;
+      if (t > 5'000'000'000 && f.locked && relock_ns < 0) relock_ns = t - 5'000'000'000;
+      if (t > 7'000'000'000) locked_after += f.locked;
+    }
+    EXPECT_GT(locked_before, 25) << sim::camera_name(cam);
+    EXPECT_EQ(claimed_during, 0) << sim::camera_name(cam);
+    EXPECT_GE(relock_ns, 0) << sim::camera_name(cam);
+    EXPECT_LT(relock_ns, 2'000'000'000) << sim::camera_name(cam);
+    EXPECT_GT(locked_after, 0.9 * 30 * 2.9) << sim::camera_name(cam);
+  }
+}
+
+TEST(PassiveLock, TracksDriftOverMinutes) {
+  for (CameraKind cam : {CameraKind::kOv5647, CameraKind::kImx296}) {
+    auto s = sim::standard_scenario(cam, EmissionOrder::kOnePhasePerCycle, 1, 9);
+    s.emitters[0].clock_offset_ppm = 48;
+    s.emitters[0].drift_ppm_per_min = 0.5;
+    sim::LockSimulation loop(s);
+    const int frames = 3 * 60 * 30;
+    int locked = 0;
+    for (int n = 0; n < frames; ++n) {
+      const bool ok = loop.step().locked;
+      locked += n >= 60 && ok;
+    }
+    EXPECT_GT(locked, 0.95 * (frames - 60)) << sim::camera_name(cam);
+    // The track's period (module clock) against the truth over the last half
+    // minute the fit spans (49.25-49.5 ppm fast): within 10 ppm, where the
+    // nominal 60 Hz is 49 ppm off.
+    ASSERT_FALSE(loop.lock().emitters().empty());
+    const double period = loop.lock().emitters().front().period_ns;
+    const double truth = 1e9 / 60 / (1 + 49.4e-6);
+    EXPECT_NEAR(period, truth, truth * 10e-6) << sim::camera_name(cam);
+  }
+}
+
+}  // namespace
+}  // namespace pt::fw
