@@ -5,7 +5,7 @@
                     come from. One socket serves every module on it.
   serial:DEVICE     the module's USB serial gadget (CDC-ACM), e.g. /dev/ttyACM0.
   hid:PATH          the module's USB HID gadget by hidapi path (`hid:` alone: the first
-                    module found by vendor/product id); `?report=1024` for high speed.
+                    module found by vendor/product id); 1024-byte reports (the shipped gadget), `?report=64` for a full-speed gadget.
 
 `open_link` turns a spec into a `patterntrack.links` reader and turns the reasons it
 cannot be opened into messages that say what to do.
@@ -101,7 +101,7 @@ def open_link(spec: str, paired=None) -> ModuleLink:
     if spec.startswith("hid:"):
         path, _, opt = spec[len("hid:") :].partition("?report=")
         try:
-            report = int(opt) if opt else wire.HID_REPORT_SMALL
+            report = int(opt) if opt else wire.HID_REPORT_LARGE  # the shipped gadget
             inner = links.HidLink(path=path.encode() or None, report_size=report, **kw)
         except ValueError as e:
             raise LinkError(f"link {spec!r}: {e}") from None
