@@ -5,7 +5,8 @@
                     come from. One socket serves every module on it.
   serial:DEVICE     the module's USB serial gadget (CDC-ACM), e.g. /dev/ttyACM0.
   hid:PATH          the module's USB HID gadget by hidapi path (`hid:` alone: the first
-                    module found by vendor/product id); 1024-byte reports (the shipped gadget), `?report=64` for a full-speed gadget.
+                    module found by vendor/product id); 1024-byte reports (the shipped
+                    gadget), `?report=64` for a full-speed gadget.
 
 `open_link` turns a spec into a `patterntrack.links` reader and turns the reasons it
 cannot be opened into messages that say what to do.
