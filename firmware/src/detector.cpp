@@ -5,6 +5,9 @@
 #include <cstring>
 #include <numeric>
 #include <stdexcept>
+#include <string>
+
+#include "config.h"
 
 // The pixel loops are written to auto-vectorise. On x86-64 they are also built
 // for AVX2 (unsigned 16-bit min/max and 32-bit multiplies in one instruction,
@@ -60,35 +63,9 @@ void axis_weights(int n, int tile, std::vector<int>* i0, std::vector<int>* i1,
 }  // namespace
 
 Detector::Detector(const DetectorParams& params) : params_(params) {
-  if (params_.tile_px < 8 || params_.tile_px > 1024) {
-    throw std::invalid_argument("detector: tile_px must be in 8..1024");
-  }
-  if (params_.smooth < 0 || params_.smooth > 3) {
-    throw std::invalid_argument(
-        "detector: smooth must be 0 (none), 1 (box 3x3), 2 (box 5x5) "
-        "or 3 (binomial 3x3)");
-  }
-  if (params_.background_smooth < 0 || params_.background_smooth > 15) {
-    throw std::invalid_argument("detector: background_smooth must be in 0..15");
-  }
-  if (params_.background_radius < 1 || params_.background_radius > 15) {
-    throw std::invalid_argument("detector: background_radius must be in 1..15");
-  }
-  if (!(params_.threshold_sigma > 0) || !std::isfinite(params_.threshold_sigma)) {
-    throw std::invalid_argument("detector: threshold_sigma must be positive");
-  }
-  if (!(params_.threshold_dn >= 0) || !std::isfinite(params_.threshold_dn)) {
-    throw std::invalid_argument("detector: threshold_dn must be >= 0");
-  }
-  if (params_.min_area_px < 1 || params_.max_area_px < params_.min_area_px) {
-    throw std::invalid_argument("detector: need 1 <= min_area_px <= max_area_px");
-  }
-  if (!(params_.max_eccentricity > 0 && params_.max_eccentricity <= 1)) {
-    throw std::invalid_argument("detector: max_eccentricity must be in (0, 1]");
-  }
-  if (!(params_.noise_floor_dn > 0) || !std::isfinite(params_.noise_floor_dn)) {
-    throw std::invalid_argument("detector: noise_floor_dn must be positive");
-  }
+  // One set of limits: the config table's (config.cpp), as for files and host Configs.
+  std::string error;
+  if (!check_detector_params(params_, &error)) throw std::invalid_argument(error);
   if (params_.max_dots < 1) throw std::invalid_argument("detector: max_dots must be >= 1");
 }
 

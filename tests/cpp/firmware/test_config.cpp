@@ -111,9 +111,10 @@ TEST(Config, DetectorLimitsCheckParametersFromAnywhere) {
   DetectorParams p;
   std::string err;
   EXPECT_TRUE(check_detector_params(p, &err)) << err;
-  p.threshold_sigma = 0.2;  // the detector alone would take any positive value
+  p.threshold_sigma = 0.2;  // below the table: refused here and by Detector alike
   EXPECT_FALSE(check_detector_params(p, &err));
   EXPECT_NE(err.find("detector.threshold_sigma must be in 0.5 .. 100"), std::string::npos) << err;
+  EXPECT_THROW(Detector{p}, std::invalid_argument);
   p = DetectorParams{};
   p.max_area_px = 0;
   EXPECT_FALSE(check_detector_params(p, &err));
