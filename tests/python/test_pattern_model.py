@@ -47,10 +47,14 @@ def test_each_phase_is_rows_k_mod_4_and_the_next_phase_is_one_row_down(k):
     assert len(phase) == 144 and phase.phase_indices == [k]
     assert sorted(set(phase.grid_index[:, 3])) == [k, k + 4, k + 8, k + 12]
     np.testing.assert_array_equal(phase.rays, lattice.rays[phase.grid_index[:, 0]])
-    # Squares of every phase have the same shape: 1 column by 2 row pitches.
+    # Squares of every phase have the same shape: 1 column by 2 row pitches, turned with
+    # their minigrid (the refit turns every minigrid by a few milliradians).
     sq = phase.squares
-    np.testing.assert_allclose(phase.plane[sq[:, 1]] - phase.plane[sq[:, 0]], [[1.0, 0.0]] * 81)
-    np.testing.assert_allclose(phase.plane[sq[:, 3]] - phase.plane[sq[:, 0]], [[0.0, 1.24]] * 81)
+    across = phase.plane[sq[:, 1]] - phase.plane[sq[:, 0]]
+    down = phase.plane[sq[:, 3]] - phase.plane[sq[:, 0]]
+    np.testing.assert_allclose(np.linalg.norm(across, axis=1), 1.0, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(down, axis=1), 1.24, atol=1e-9)
+    np.testing.assert_allclose(np.sum(across * down, axis=1), 0.0, atol=1e-9)
 
 
 def test_format_1_files_still_load(tmp_path):

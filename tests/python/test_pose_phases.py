@@ -13,7 +13,10 @@ import pytest
 
 @pytest.fixture(scope="module")
 def lattice():
-    return pt.PatternModel.builtin("iphone-lidar")
+    # The published geometry (gaps 0.26 / 0.30 pitch), where the gaps argument holds at
+    # the estimator's phase_margin. With the refit's smaller gaps (0.213 / 0.215) a
+    # whole-lattice frame still leaves three labellings within the margin (docs/phases.md).
+    return pt.PatternModel.builtin("iphone-lidar-published")
 
 
 class _Rays:

@@ -12,7 +12,9 @@ from patterntrack.robustness import bench, observe, scene, seeds, surfaces
 
 @pytest.fixture(scope="module")
 def model():
-    return pt.PatternModel.builtin("iphone-lidar")
+    # One emission phase, as the bench's scenes show (see patterntrack bench --independent).
+    lattice = pt.PatternModel.builtin("iphone-lidar")
+    return lattice.select(lattice.default_phase)
 
 
 def test_reserved_seeds_are_refused_outside_reporting_runs(model):
