@@ -43,7 +43,12 @@ def _frames(lattice, phase_of_frame, n, key="white-wall:0:1", seed=0):
             cam,
         )
         pts = vis.points_viewer + rng.normal(0, 0.001, vis.points_viewer.shape)
-        yield pts, frame.T_world_viewer.inverse() @ frame.T_world_projector, phase, frame.timestamp_s
+        yield (
+            pts,
+            frame.T_world_viewer.inverse() @ frame.T_world_projector,
+            phase,
+            frame.timestamp_s,
+        )
 
 
 def test_a_track_through_the_rotation_resolves_the_absolute_phase(lattice):
