@@ -105,7 +105,25 @@ def camera_env(standin: Path | None) -> dict:
     return env
 
 
-def test_streams_dots_from_the_virtual_camera(daemon, standin, scene, tmp_path):
+@pytest.fixture(scope="module")
+def manager(daemon, standin, scene, tmp_path_factory):
+    """Skips when libcamera's camera manager cannot start on this machine: built without
+    udev, its device enumerator reads /sys/bus/media, which a machine without the media
+    subsystem (no V4L2 media device at all) does not have."""
+    folder, cwd = scene
+    tmp = tmp_path_factory.mktemp("probe")
+    args = ["--source", f"libcamera:{FRAMES_CAMERA}", "--link", f"jsonl:{tmp / 'probe.jsonl'}"]
+    rc, err = run_daemon(
+        daemon, cwd, camera_env(standin), [*args, "--config", str(config(tmp, folder))], 2
+    )
+    if "No valid sysfs media device directory" in err:
+        pytest.skip(
+            "libcamera's camera manager cannot start here: no /sys/bus/media (no media "
+            "subsystem on this machine), so the virtual camera cannot be enumerated"
+        )
+
+
+def test_streams_dots_from_the_virtual_camera(daemon, standin, scene, manager, tmp_path):
     folder, cwd = scene
     out = tmp_path / "dots.jsonl"
     args = ["--source", f"libcamera:{FRAMES_CAMERA}", "--link", f"jsonl:{out}"]
@@ -143,7 +161,7 @@ def test_streams_dots_from_the_virtual_camera(daemon, standin, scene, tmp_path):
     assert matched == len(frames)
 
 
-def test_camera_errors_are_clear_and_do_not_crash(daemon, standin, scene, tmp_path):
+def test_camera_errors_are_clear_and_do_not_crash(daemon, standin, scene, manager, tmp_path):
     folder, cwd = scene
     cfg = str(config(tmp_path, folder))
     for source, want in (
@@ -161,7 +179,7 @@ def test_camera_errors_are_clear_and_do_not_crash(daemon, standin, scene, tmp_pa
         assert want in err
 
 
-def test_without_the_standin_buffers_cannot_be_allocated(daemon, scene, tmp_path):
+def test_without_the_standin_buffers_cannot_be_allocated(daemon, scene, manager, tmp_path):
     """Shows what the stand-in replaces: without it (and without a dma-heap or
     udmabuf here) libcamera cannot allocate the virtual camera's buffers."""
     if Path("/dev/udmabuf").exists() or Path("/dev/dma_heap").exists():

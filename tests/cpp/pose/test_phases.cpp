@@ -110,12 +110,20 @@ TEST(Phases, EveryPhaseIsFoundAndTheTruthIsAmongThePossibleLabellings) {
   }
 }
 
-TEST(Phases, MixesAndTheWholeLatticeAreFound) {
-  for (const std::set<int>& mix :
-       {std::set<int>{0, 1}, {1, 2}, {2, 3}, {0, 2}, {1, 3}, {0, 3}, {0, 1, 2, 3}}) {
+TEST(Phases, MixesAreFound) {
+  for (const std::set<int>& mix : {std::set<int>{0, 1}, {1, 2}, {2, 3}, {0, 2}, {1, 3}, {0, 3}}) {
     const Tally t = run(mix, 12, 40 + static_cast<unsigned>(mix.size() * 7 + *mix.begin()));
     EXPECT_GE(t.good, t.tried * 2 / 3)
         << "mix of " << mix.size() << " from " << *mix.begin() << ": " << t.good << "/" << t.tried;
     EXPECT_GE(t.exact, t.tried * 2 / 3) << "mix of " << mix.size() << " from " << *mix.begin();
   }
+}
+
+// The whole lattice: few frames, as each full search takes ~0.25 s (seconds under the
+// sanitizers); the phase bench measures its yield.
+TEST(Phases, TheWholeLatticeIsFound) {
+  const Tally t = run({0, 1, 2, 3}, 6, 68);
+  // At least half (the phase bench measures ~72 % within 10 cm / 5 deg).
+  EXPECT_GE(t.good, t.tried / 2) << t.good << "/" << t.tried;
+  EXPECT_GE(t.exact, t.tried / 2) << t.exact << "/" << t.tried;
 }
