@@ -191,11 +191,14 @@ const std::vector<Field<SlotClockConfig>>& slot_clock_fields() {
       {"deadband_us", &C::deadband_ns, 1, 1e6, "phase errors below this are not corrected, us",
        1e3},
       {"max_step_us", &C::max_step_ns, 100, 1e7, "largest one-shot lengthening, us", 1e3},
-      {"min_frame_us", &C::min_frame_ns, 1000, 1e7, "shortest frame the sensor can do, us (checked at start against the mode's "
-       "FrameDurationLimits)", 1e3},
+      {"min_frame_us", &C::min_frame_ns, 1000, 1e7,
+       "shortest frame the sensor can do, us (checked at start against the mode's "
+       "FrameDurationLimits)",
+       1e3},
       {"row_time_us", &C::row_time_ns, 0, 1000,
        "rolling-shutter line time, us: the whole exposure window (exposure + (rows - 1) x "
-       "row time) is centred in the slot and must fit in it (checked at start)", 1e3},
+       "row time) is centred in the slot and must fit in it (checked at start)",
+       1e3},
       {"rows", &C::rows, 0, 8192, "rows read out (rolling shutter)"},
       {"line_us", &C::line_ns, 0, 1000,
        "frame durations are whole lines of this, us (requests rounded, remainder carried)", 1e3},

@@ -114,9 +114,9 @@ struct EstimatorOptions {
   // rescue_squares' wider tests accept (steep views, squares beside holes).
   SearchEffort rescue{0, 64, 10, 10, 3};
   CandidateSquareOptions rescue_squares = wide_square_options();
-  int relabel_radius = 4;           // sweep: twin x lattice shifts up to this many dots
-  int relabel_refine = 3;           // ... best screened relabellings refined from scratch,
-  double relabel_margin = 20.0;     // ... if screened within this of the best (sigma^2 summed)
+  int relabel_radius = 4;        // sweep: twin x lattice shifts up to this many dots
+  int relabel_refine = 3;        // ... best screened relabellings refined from scratch,
+  double relabel_margin = 20.0;  // ... if screened within this of the best (sigma^2 summed)
   // Phase shifts screened within this of the best (sigma^2 per dot) explain the
   // frame as well: the absolute phase stays open between them. Per dot, as what
   // tells one phase from the next in a single-phase frame is the sphere map's
