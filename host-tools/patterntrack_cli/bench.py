@@ -34,6 +34,7 @@ import math
 import time
 
 import numpy as np
+from patterntrack.robustness.bench import angle_deg, summary_stats
 
 from .cli import CommandError
 
@@ -143,23 +144,6 @@ def _run_independent(args, est_opts: dict) -> int:
         with open(args.json, "w") as fh:
             json.dump(res, fh, indent=1)
     return 0
-
-
-def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
-    c = (np.trace(Ra.T @ Rb) - 1.0) / 2.0
-    return math.degrees(math.acos(min(1.0, max(-1.0, c))))
-
-
-def _stats(values) -> dict:
-    v = np.asarray(values, dtype=np.float64)
-    if v.size == 0:
-        return {"n": 0, "mean": float("nan"), "median": float("nan"), "p95": float("nan")}
-    return {
-        "n": int(v.size),
-        "mean": float(v.mean()),
-        "median": float(np.median(v)),
-        "p95": float(np.percentile(v, 95)),
-    }
 
 
 class _Measure:
@@ -353,7 +337,7 @@ def run(args) -> int:
             else:
                 full_ok += 1
                 pe = float(np.linalg.norm(est.t - T_vp.t))
-                ae = _angle_deg(est.R, T_vp.R)
+                ae = angle_deg(est.R, T_vp.R)
                 full_pe.append(pe)
                 full_ae.append(ae)
                 good = pe < 0.10 and ae < 5.0
@@ -371,7 +355,7 @@ def run(args) -> int:
                 if trk_est.ok:
                     trk_ok += 1
                     pe = float(np.linalg.norm(trk_est.t - T_vp.t))
-                    ae = _angle_deg(trk_est.R, T_vp.R)
+                    ae = angle_deg(trk_est.R, T_vp.R)
                     trk_pe.append(pe)
                     trk_ae.append(ae)
                     if resolved_at is not None:
@@ -381,7 +365,7 @@ def run(args) -> int:
                     c_tgood += good
             R_ls, t_ls = refine_pose_with_matches(pts, model, ids.tolist(), T_vp.R, T_vp.t)
             ls_pe.append(float(np.linalg.norm(t_ls - T_vp.t)))
-            ls_ae.append(_angle_deg(R_ls, T_vp.R))
+            ls_ae.append(angle_deg(R_ls, T_vp.R))
         per_cell.append((cell.key, c_elig, c_good, c_tgood))
         if t_first is not None:
             resolve_s.append(math.inf if resolved_at is None else resolved_at - t_first)
@@ -398,29 +382,32 @@ def run(args) -> int:
         "full": {
             "yield_pct": pct(full_good, eligible),
             "ok_pct": pct(full_ok, eligible),
-            "position_m": _stats(full_pe),
-            "angle_deg": _stats(full_ae),
-            "time_s": _stats(full_t),
+            "position_m": summary_stats(full_pe),
+            "angle_deg": summary_stats(full_ae),
+            "time_s": summary_stats(full_t),
         },
         "tracker": {
             "yield_pct": pct(trk_good, eligible),
             "ok_pct": pct(trk_ok, eligible),
-            "position_m": _stats(trk_pe),
-            "angle_deg": _stats(trk_ae),
-            "time_tracked_s": _stats(trk_fast_t),
-            "time_all_s": _stats(trk_all_t),
+            "position_m": summary_stats(trk_pe),
+            "angle_deg": summary_stats(trk_ae),
+            "time_tracked_s": summary_stats(trk_fast_t),
+            "time_all_s": summary_stats(trk_all_t),
             "tracked_pct": pct(len(trk_fast_t), len(trk_all_t)),
         },
-        "least_squares_true_matches": {"position_m": _stats(ls_pe), "angle_deg": _stats(ls_ae)},
+        "least_squares_true_matches": {
+            "position_m": summary_stats(ls_pe),
+            "angle_deg": summary_stats(ls_ae),
+        },
         "ambiguity_median": {
-            "right": _stats(amb_right)["median"],
-            "wrong": _stats(amb_wrong)["median"],
+            "right": summary_stats(amb_right)["median"],
+            "wrong": summary_stats(amb_wrong)["median"],
         },
         "full_misses": fail_kinds,
         "phases_shown": phase_shown,
         "phase_resolved_pct": pct(sum(np.isfinite(resolve_s)), len(resolve_s)),
-        "phase_resolve_s": _stats([v for v in resolve_s if np.isfinite(v)]),
-        "tracker_angle_deg_resolved": _stats(trk_ae_resolved),
+        "phase_resolve_s": summary_stats([v for v in resolve_s if np.isfinite(v)]),
+        "tracker_angle_deg_resolved": summary_stats(trk_ae_resolved),
         "wall_s": wall,
     }
 

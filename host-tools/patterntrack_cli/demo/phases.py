@@ -85,6 +85,16 @@ class Demo:
         )
 
     # -- phase 1 ----------------------------------------------------------
+    def _render_job(self, module: int, folder: Path, captures) -> dict:
+        """One module's capture stream for the rendering pool."""
+        return {
+            "module": module,
+            "n": self.n,
+            "seed": self.seed,
+            "folder": str(folder),
+            "captures": [c.__dict__ for c in captures],
+        }
+
     def schedule_phase(self) -> dict:
         from patterntrack.slots import CollisionDetector, SlotScheduler
 
@@ -105,15 +115,7 @@ class Demo:
                     continue
                 folder = self.work / f"sched-{sf:02d}-{device_name(m)}"
                 streams[m] = folder
-                jobs.append(
-                    {
-                        "module": m,
-                        "n": self.n,
-                        "seed": self.seed,
-                        "folder": str(folder),
-                        "captures": [c.__dict__ for c in cl],
-                    }
-                )
+                jobs.append(self._render_job(m, folder, cl))
             render_all(jobs, self.args.jobs)
             procs = self.processes.start(streams, {m: 0.0 for m in streams}, live=False)
             got = {m: [] for m in streams}
@@ -195,15 +197,7 @@ class Demo:
         for m, cl in caps.items():
             folder = self.work / f"track-{device_name(m)}"
             streams[m] = folder
-            jobs.append(
-                {
-                    "module": m,
-                    "n": self.n,
-                    "seed": self.seed,
-                    "folder": str(folder),
-                    "captures": [c.__dict__ for c in cl],
-                }
-            )
+            jobs.append(self._render_job(m, folder, cl))
         total = sum(len(c) for c in caps.values())
         render_all(
             jobs,

@@ -27,12 +27,14 @@ RIGHT_ANGLE_DEG = 5.0
 FPS = 30.0
 
 
-def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+def angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """Angle between two rotations, degrees."""
     c = (np.trace(Ra.T @ Rb) - 1.0) / 2.0
     return math.degrees(math.acos(min(1.0, max(-1.0, c))))
 
 
-def _stats(values) -> dict:
+def summary_stats(values) -> dict:
+    """Count, mean, median and 95th percentile (NaN when empty)."""
     v = np.asarray(values, dtype=np.float64)
     if v.size == 0:
         return {"n": 0, "mean": float("nan"), "median": float("nan"), "p95": float("nan")}
@@ -66,7 +68,7 @@ class _Tally:
             self.none += 1
             return
         pe = float(np.linalg.norm(est.t - frame.t_viewer_projector))
-        ae = _angle_deg(est.R, frame.R_viewer_projector)
+        ae = angle_deg(est.R, frame.R_viewer_projector)
         right = pe < RIGHT_POSITION_M and ae < RIGHT_ANGLE_DEG
         if est.ambiguity < 0.5:
             self.low_amb += 1
@@ -92,9 +94,9 @@ class _Tally:
             "wrong_pct": pct(self.wrong, self.frames),
             "no_pose_pct": pct(self.none, self.frames),
             "wrong_kinds": self.wrong_kinds,
-            "position_m": _stats(self.pos),
-            "angle_deg": _stats(self.ang),
-            "time_s": _stats(self.times),
+            "position_m": summary_stats(self.pos),
+            "angle_deg": summary_stats(self.ang),
+            "time_s": summary_stats(self.times),
             "ambiguity_below_half": {
                 "frames": self.low_amb,
                 "wrong_pct": pct(self.low_amb_wrong, self.low_amb),
@@ -194,7 +196,7 @@ def run_bench(
         "tracked": trk.figures(),
         "wall_s": time.perf_counter() - t0,
     }
-    res["tracked"]["fast_path_time_s"] = _stats(tracked_t)
+    res["tracked"]["fast_path_time_s"] = summary_stats(tracked_t)
     res["tracked"]["fast_path_pct"] = 100.0 * len(tracked_t) / max(1, trk.frames)
     return res
 
