@@ -5,8 +5,9 @@ daemon, whose dots must match the simulator's truth.
 
 What stands in here: the virtual camera for the sensor and the Pi's ISP (it has no
 exposure, gain or frame-duration controls and reports only SensorTimestamp), and
-udmabuf_standin.c for the kernel's udmabuf driver (this machine has no dma-heap nor
-/dev/udmabuf; see that file for exactly what it replaces)."""
+kernel_standin.c for two kernel facilities this machine lacks: the media subsystem's
+sysfs directory (an empty one: no media device here, which is true) and the udmabuf
+driver (no dma-heap nor /dev/udmabuf here); see that file for exactly what it replaces."""
 
 from __future__ import annotations
 
@@ -41,9 +42,10 @@ def daemon():
 def standin(tmp_path_factory):
     cc = shutil.which("cc") or shutil.which("gcc")
     if not cc:
-        pytest.skip("no C compiler for the udmabuf stand-in")
-    out = tmp_path_factory.mktemp("standin") / "udmabuf_standin.so"
-    src = Path(__file__).with_name("udmabuf_standin.c")
+        pytest.skip("no C compiler for the kernel stand-in")
+    out = tmp_path_factory.mktemp("standin") / "kernel_standin.so"
+    (out.parent / "no-media-devices").mkdir()
+    src = Path(__file__).with_name("kernel_standin.c")
     subprocess.run([cc, "-shared", "-fPIC", "-O2", "-o", str(out), str(src), "-ldl"], check=True)
     return out
 
@@ -97,33 +99,23 @@ def run_daemon(daemon, cwd, env, args, seconds):
     return p.returncode, err.decode()
 
 
-def camera_env(standin: Path | None) -> dict:
+def camera_env(standin: Path | None, media: bool = True, udmabuf: bool = True) -> dict:
+    """The environment for patterntrackd: with `standin` preloaded, `media` and
+    `udmabuf` select which of its two replacements may apply."""
     env = {**os.environ, "LIBCAMERA_LOG_LEVELS": "*:WARN"}
     env.pop("LIBCAMERA_RPI_TUNING_FILE", None)
+    for key in ("LD_PRELOAD", "PATTERNTRACK_STANDIN_MEDIA_DIR", "PATTERNTRACK_STANDIN_UDMABUF"):
+        env.pop(key, None)
     if standin:
         env["LD_PRELOAD"] = str(standin)
+        if media:
+            env["PATTERNTRACK_STANDIN_MEDIA_DIR"] = str(standin.parent / "no-media-devices")
+        if udmabuf:
+            env["PATTERNTRACK_STANDIN_UDMABUF"] = "1"
     return env
 
 
-@pytest.fixture(scope="module")
-def manager(daemon, standin, scene, tmp_path_factory):
-    """Skips when libcamera's camera manager cannot start on this machine: built without
-    udev, its device enumerator reads /sys/bus/media, which a machine without the media
-    subsystem (no V4L2 media device at all) does not have."""
-    folder, cwd = scene
-    tmp = tmp_path_factory.mktemp("probe")
-    args = ["--source", f"libcamera:{FRAMES_CAMERA}", "--link", f"jsonl:{tmp / 'probe.jsonl'}"]
-    rc, err = run_daemon(
-        daemon, cwd, camera_env(standin), [*args, "--config", str(config(tmp, folder))], 2
-    )
-    if "No valid sysfs media device directory" in err:
-        pytest.skip(
-            "libcamera's camera manager cannot start here: no /sys/bus/media (no media "
-            "subsystem on this machine), so the virtual camera cannot be enumerated"
-        )
-
-
-def test_streams_dots_from_the_virtual_camera(daemon, standin, scene, manager, tmp_path):
+def test_streams_dots_from_the_virtual_camera(daemon, standin, scene, tmp_path):
     folder, cwd = scene
     out = tmp_path / "dots.jsonl"
     args = ["--source", f"libcamera:{FRAMES_CAMERA}", "--link", f"jsonl:{out}"]
@@ -161,7 +153,7 @@ def test_streams_dots_from_the_virtual_camera(daemon, standin, scene, manager, t
     assert matched == len(frames)
 
 
-def test_camera_errors_are_clear_and_do_not_crash(daemon, standin, scene, manager, tmp_path):
+def test_camera_errors_are_clear_and_do_not_crash(daemon, standin, scene, tmp_path):
     folder, cwd = scene
     cfg = str(config(tmp_path, folder))
     for source, want in (
@@ -179,8 +171,29 @@ def test_camera_errors_are_clear_and_do_not_crash(daemon, standin, scene, manage
         assert want in err
 
 
-def test_without_the_standin_buffers_cannot_be_allocated(daemon, scene, manager, tmp_path):
-    """Shows what the stand-in replaces: without it (and without a dma-heap or
+MEDIA_SYSFS = ("/sys/subsystem/media/devices", "/sys/bus/media/devices", "/sys/class/media/devices")
+
+
+def test_without_the_media_standin_the_manager_cannot_start(daemon, standin, scene, tmp_path):
+    """Shows what the media stand-in replaces: built without udev, libcamera lists media
+    devices from sysfs, and a kernel without the media subsystem has no such folder."""
+    if any(Path(p).is_dir() for p in MEDIA_SYSFS):
+        pytest.skip("this machine has the media subsystem's sysfs folder: no stand-in needed")
+    folder, cwd = scene
+    cfg = str(config(tmp_path, folder))
+    rc, err = run_daemon(
+        daemon,
+        cwd,
+        camera_env(standin, media=False),
+        ["--source", f"libcamera:{BARS_CAMERA}", "--link", "-", "--config", cfg, "--once"],
+        30,
+    )
+    assert rc == 1, err
+    assert "No valid sysfs media device directory" in err
+
+
+def test_without_the_udmabuf_standin_buffers_cannot_be_allocated(daemon, standin, scene, tmp_path):
+    """Shows what the udmabuf stand-in replaces: without it (and without a dma-heap or
     udmabuf here) libcamera cannot allocate the virtual camera's buffers."""
     if Path("/dev/udmabuf").exists() or Path("/dev/dma_heap").exists():
         pytest.skip("this machine has udmabuf or a dma-heap: no stand-in needed")
@@ -189,7 +202,7 @@ def test_without_the_standin_buffers_cannot_be_allocated(daemon, scene, manager,
     rc, err = run_daemon(
         daemon,
         cwd,
-        camera_env(None),
+        camera_env(standin, udmabuf=False),
         ["--source", f"libcamera:{BARS_CAMERA}", "--link", "-", "--config", cfg, "--once"],
         30,
     )
