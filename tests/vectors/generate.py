@@ -3,7 +3,9 @@ they mean), plus README.md listing them.
 
 The .bin files are committed and pinned: the C++ (tests/cpp/wire/test_vectors.cpp) and
 Python (tests/python/test_wire_vectors.py) tests decode them and must re-encode to the
-same bytes. Rerun this only on a deliberate protocol change (which bumps the version):
+same bytes. Rerun this only on a deliberate protocol change (which bumps the version;
+version 2 added dot_frame_labelled and the err_lock_* vectors, and moved err_bad_version
+to version 3):
     .venv/bin/python tests/vectors/generate.py
 """
 
@@ -64,6 +66,27 @@ def dot_frame(n: int, seed: int) -> w.DotFrame:
         width_px=640,
         height_px=360,
     )
+
+
+def labelled_dot_frame() -> w.DotFrame:
+    """Six dots of a rolling-shutter frame in two emission bands (rows 100-130: the
+    pulse the lock steered at; rows 240-260: another emitter's), wire version 2."""
+    f = dot_frame(6, 4)
+    px = f.pixels
+    px[:, 1] = [100.0, 112.5, 130.0, 240.25, 251.0, 260.0]
+    f.set_dots(px, f.points, f.intensity, f.area.astype(np.int64), f.quality.astype(np.int64))
+    label = w.LockLabel()
+    label.emitter, label.emission_index = 3, 1234
+    label.predicted_start_ns = 86_400_120_000_000
+    label.caught, label.locked = True, True
+    first, second = w.LockBand(), w.LockBand()
+    first.first_row_px, first.last_row_px = 100.0, 130.0
+    first.emitter, first.emission_index = 3, 1234
+    second.first_row_px, second.last_row_px = 240.25, 260.0
+    second.emitter, second.emission_index, second.several = 7, 88, True
+    label.bands = [first, second]
+    f.lock = label
+    return f
 
 
 def status() -> w.Status:
@@ -153,6 +176,11 @@ def valid_vectors() -> list[tuple[str, str, bytes]]:
             "3-slot schedule, authenticated",
             signer.encode(MODULE, schedule()),
         ),
+        (
+            "dot_frame_labelled",
+            "dot frame with a lock label: 6 dots, 2 bands (version 2)",
+            w.encode(MODULE, labelled_dot_frame()),
+        ),
     ]
 
 
@@ -171,8 +199,11 @@ def invalid_vectors(base: bytes) -> list[tuple[str, str, bytes, str]]:
     c[0] = ord("X")
     out.append(("err_bad_magic", "magic is XT", bytes(c), "bad_magic"))
     c = bytearray(b)
+    c[2] = 3
+    out.append(("err_bad_version", "version 3 with valid CRCs", fix_crcs(c), "bad_version"))
+    c = bytearray(b)
     c[2] = 2
-    out.append(("err_bad_version", "version 2 with valid CRCs", fix_crcs(c), "bad_version"))
+    out.append(("err_lock_missing", "version 2 without a lock label", fix_crcs(c), "bad_length"))
     c = bytearray(b)
     c[3] = 0x7E
     out.append(("err_unknown_type", "type 0x7e with valid CRCs", fix_crcs(c), "unknown_type"))
@@ -185,6 +216,70 @@ def invalid_vectors(base: bytes) -> list[tuple[str, str, bytes, str]]:
     c = bytearray(b)
     struct.pack_into("<H", c, 6, 0xFFFF)
     out.append(("err_oversize", "payload length 65535, valid CRCs", fix_crcs(c), "too_large"))
+    return out
+
+
+def invalid_label_vectors(base: bytes) -> list[tuple[str, str, bytes, str]]:
+    """Malformed lock labels, from dot_frame_labelled: 6 dots, label at payload byte 104."""
+    label = 18 + 32 + 6 * 12
+    band1 = label + 24 + 20
+    out = []
+
+    def patched(offset: int, fmt: str, value: int) -> bytes:
+        c = bytearray(base)
+        struct.pack_into(fmt, c, offset, value)
+        return fix_crcs(c)
+
+    out.append(("err_lock_flags", "lock flag bit 2 set", patched(label, "<B", 0x07), "bad_field"))
+    out.append(
+        (
+            "err_lock_locked_not_caught",
+            "locked without caught",
+            patched(label, "<B", 2),
+            "bad_field",
+        )
+    )
+    c = bytearray(base)
+    struct.pack_into("<BBHIqq", c, label, 0, 2, 0, 0, 1234, 0)
+    out.append(("err_lock_unsteered", "no emitter but an emission index", fix_crcs(c), "bad_field"))
+    out.append(
+        (
+            "err_lock_band_count",
+            "3 bands announced, 2 sent",
+            patched(label + 1, "<B", 3),
+            "bad_length",
+        )
+    )
+    out.append(
+        (
+            "err_lock_band_count_max",
+            "33 bands announced (most 32)",
+            patched(label + 1, "<B", 33),
+            "bad_field",
+        )
+    )
+    out.append(
+        (
+            "err_lock_band_order",
+            "2nd band starts inside the 1st",
+            patched(band1, "<H", 120 * 32),
+            "bad_field",
+        )
+    )
+    out.append(
+        (
+            "err_lock_band_rows",
+            "band's last row above its first",
+            patched(band1 + 2, "<H", 200 * 32),
+            "bad_field",
+        )
+    )
+    out.append(
+        ("err_lock_band_flags", "band flag bit 1 set", patched(band1 + 4, "<B", 3), "bad_field")
+    )
+    c = bytearray(base)
+    c[2] = 1
+    out.append(("err_lock_version1", "label sent as version 1", fix_crcs(c), "bad_length"))
     return out
 
 
@@ -237,6 +332,25 @@ def main() -> None:
         write(
             name, data, {"description": text + " (from dot_frame_3)", "stream": False, "error": err}
         )
+    labelled = dict((n, d) for n, _, d in valid)["dot_frame_labelled"]
+    for name, text, data, err in invalid_label_vectors(labelled):
+        assert w.error_name(w.try_decode(data)[0]) == err, name
+        write(
+            name,
+            data,
+            {"description": text + " (from dot_frame_labelled)", "stream": False, "error": err},
+        )
+    status_v2 = bytearray(w.encode(MODULE, status()))
+    status_v2[2] = 2
+    write(
+        "err_status_version2",
+        fix_crcs(status_v2),
+        {
+            "description": "status sent as version 2 (only dot_frame has a version 2)",
+            "stream": False,
+            "error": "bad_version",
+        },
+    )
     data, names = stream_vector([d for n, _, d in valid if not n.endswith("signed")][:6])
     write(
         "stream_garbage",

@@ -1,4 +1,4 @@
-"""Wire protocol v1 between module and host (spec: sdk/wire/PROTOCOL.md).
+"""Wire protocol v2 between module and host (spec: sdk/wire/PROTOCOL.md).
 
 The codec is the C++ one (``patterntrack._core.wire``); this module adds Python
 conveniences around it:
@@ -8,6 +8,9 @@ conveniences around it:
 - ``make_dot_frame(...)`` builds a ``DotFrame`` from numpy arrays; ``frame.pixels`` (N, 2)
   px, ``frame.points`` (N, 3) metres (module IR camera frame), ``frame.intensity`` (N,)
   DN, ``frame.area`` (N,) px, ``frame.quality`` (N,) ``DotQuality`` bits.
+- ``frame.lock``: the passive lock's ``LockLabel`` of a frame of free-running emitters
+  (emitter track, emission index, caught, locked, ``bands``; wire version 2), else None;
+  ``frame.dot_bands`` (N,) index into ``frame.lock.bands`` of each dot's band (-1: none).
 - ``to_dict`` / ``from_dict``: a message payload as plain values (the test vectors' form).
 - ``frame_host_time``: a dot frame's exposure start in host time, with its error bound.
 
@@ -35,6 +38,8 @@ DeviceInfo = _w.DeviceInfo
 DotFrame = _w.DotFrame
 Error = _w.Error
 HidReassembler = _w.HidReassembler
+LockBand = _w.LockBand
+LockLabel = _w.LockLabel
 Message = _w.Message
 MsgType = _w.MsgType
 SlotSchedule = _w.SlotSchedule
@@ -52,6 +57,7 @@ encode = _w.encode
 error_name = _w.error_name
 fragment_hid = _w.fragment_hid
 hmac_sha256 = _w.hmac_sha256
+labelled_dot_frame_message_bytes = _w.labelled_dot_frame_message_bytes
 requires_auth = _w.requires_auth
 type_name = _w.type_name
 
@@ -60,6 +66,7 @@ HEADER_BYTES = _w.HEADER_BYTES
 MAX_MESSAGE_BYTES = _w.MAX_MESSAGE_BYTES
 DOT_BYTES = _w.DOT_BYTES
 MAX_DOTS = _w.MAX_DOTS
+MAX_LOCK_BANDS = _w.MAX_LOCK_BANDS
 HID_REPORT_SMALL = _w.HID_REPORT_SMALL
 HID_REPORT_LARGE = _w.HID_REPORT_LARGE
 
@@ -135,7 +142,7 @@ def make_dot_frame(
     """A DotFrame from arrays: pixels (N, 2) px; points (N, 3) metres (default zeros);
     intensity (N,) DN; area (N,) px; quality (N,) DotQuality bits (default LIFTED when
     points are given, else 0). Other DotFrame fields by keyword (slot, exposure_start_ns,
-    row_time_ns, exposure_us, flags, width_px, height_px)."""
+    row_time_ns, exposure_us, flags, width_px, height_px, lock)."""
     px = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
     n = len(px)
     pts = np.zeros((n, 3)) if points is None else np.asarray(points, dtype=np.float64)
@@ -220,6 +227,8 @@ _FIELDS: dict[type, tuple[str, ...]] = {
     ),
     SlotSchedule: ("superframe_start_ns", "slot_duration_ns", "capture_slot", "slot_owner"),
 }
+_LOCK = ("emitter", "emission_index", "predicted_start_ns", "caught", "locked")
+_BAND = ("first_row_px", "last_row_px", "emitter", "emission_index", "several")
 _PLANE = ("surface_id", "kind", "n", "d")
 _GRID = ("surface_id", "kind", "cols", "rows", "image_w", "image_h", "depth_m")
 _BY_NAME = {
@@ -262,7 +271,35 @@ def to_dict(payload: Payload) -> dict[str, Any]:
     if isinstance(payload, DotFrame):
         for k in _DOT_ARRAYS:
             d[k] = _plain(getattr(payload, k))
+        if payload.lock is not None:
+            d["lock"] = _lock_to_dict(payload.lock)
     return d
+
+
+def _lock_to_dict(label: LockLabel) -> dict[str, Any]:
+    d = {k: getattr(label, k) for k in _LOCK}
+    d["bands"] = [{k: getattr(b, k) for k in _BAND} for b in label.bands]
+    return d
+
+
+def _lock_from_dict(d: dict[str, Any]) -> LockLabel:
+    label = LockLabel()
+    for k, v in d.items():
+        if k == "bands":
+            continue
+        if k not in _LOCK:
+            raise ValueError(f"lock label has no field {k!r}; known: {', '.join(_LOCK)}, bands")
+        setattr(label, k, v)
+    bands = []
+    for bd in d.get("bands", []):
+        b = LockBand()
+        for k, v in bd.items():
+            if k not in _BAND:
+                raise ValueError(f"lock band has no field {k!r}; known: {', '.join(_BAND)}")
+            setattr(b, k, v)
+        bands.append(b)
+    label.bands = bands
+    return label
 
 
 def from_dict(type_name_: str, d: dict[str, Any]) -> Payload:
@@ -274,7 +311,9 @@ def from_dict(type_name_: str, d: dict[str, Any]) -> Payload:
     for k, v in d.items():
         if k in _DOT_ARRAYS:
             continue
-        if cls is Ack and k == "acked_type":
+        if cls is DotFrame and k == "lock":
+            v = None if v is None else _lock_from_dict(v)
+        elif cls is Ack and k == "acked_type":
             v = MsgType(v)
         elif cls is Ack and k == "code":
             v = Error(v)

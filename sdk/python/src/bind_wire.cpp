@@ -109,7 +109,7 @@ void set_dots(DotFrame& f, py::array_t<double, py::array::c_style | py::array::f
 
 void bind_wire(py::module_& parent) {
   py::module_ m =
-      parent.def_submodule("wire", "Wire protocol v1 codec (see sdk/wire/PROTOCOL.md).");
+      parent.def_submodule("wire", "Wire protocol v2 codec (see sdk/wire/PROTOCOL.md).");
 
   py::enum_<MsgType>(m, "MsgType")
       .value("DEVICE_INFO", MsgType::kDeviceInfo)
@@ -171,6 +171,9 @@ class WireError(ValueError):
   m.attr("HID_REPORT_SMALL") = kHidReportSmall;
   m.attr("HID_REPORT_LARGE") = kHidReportLarge;
   m.def("dot_frame_message_bytes", &dot_frame_message_bytes, py::arg("n_dots"));
+  m.def("labelled_dot_frame_message_bytes", &labelled_dot_frame_message_bytes, py::arg("n_dots"),
+        py::arg("n_bands"));
+  m.attr("MAX_LOCK_BANDS") = kMaxLockBands;
 
   py::class_<DeviceInfo>(m, "DeviceInfo", "Module identity and camera intrinsics (pixels).")
       .def(py::init<>())
@@ -187,6 +190,28 @@ class WireError(ValueError):
       .def_readwrite("cy", &DeviceInfo::cy)
       .def_readwrite("dist", &DeviceInfo::dist)
       .def_readwrite("max_dots", &DeviceInfo::max_dots);
+
+  py::class_<LockBand>(m, "LockBand",
+                       "One emission band: dots with v in [first_row_px, last_row_px] were lit "
+                       "by one pulse of emitter track `emitter` (0: none tracked).")
+      .def(py::init<>())
+      .def_readwrite("first_row_px", &LockBand::first_row_px)
+      .def_readwrite("last_row_px", &LockBand::last_row_px)
+      .def_readwrite("emitter", &LockBand::emitter)
+      .def_readwrite("emission_index", &LockBand::emission_index)
+      .def_readwrite("several", &LockBand::several);
+
+  py::class_<LockLabel>(m, "LockLabel",
+                        "The passive lock's label of a frame: emitter track steered at (0: "
+                        "sweeping), emission index, predicted pulse start (module ns), caught, "
+                        "locked, and the frame's bands.")
+      .def(py::init<>())
+      .def_readwrite("emitter", &LockLabel::emitter)
+      .def_readwrite("emission_index", &LockLabel::emission_index)
+      .def_readwrite("predicted_start_ns", &LockLabel::predicted_start_ns)
+      .def_readwrite("caught", &LockLabel::caught)
+      .def_readwrite("locked", &LockLabel::locked)
+      .def_readwrite("bands", &LockLabel::bands);
 
   py::class_<DotFrame>(m, "DotFrame",
                        "One captured frame's dots. Arrays: pixels (N, 2) px, points (N, 3) "
@@ -221,6 +246,18 @@ class WireError(ValueError):
                              })
       .def("set_dots", &set_dots, py::arg("pixels"), py::arg("points"), py::arg("intensity"),
            py::arg("area"), py::arg("quality"), "Replace the dots from arrays (shapes as above).")
+      .def_readwrite("lock", &DotFrame::lock,
+                     "LockLabel of a free-running-emitter frame (wire version 2), else None")
+      .def_property_readonly(
+          "dot_bands",
+          [](const DotFrame& f) {
+            py::array_t<int32_t> out(static_cast<py::ssize_t>(f.dots.size()));
+            auto o = out.mutable_unchecked<1>();
+            for (std::size_t i = 0; i < f.dots.size(); ++i)
+              o(static_cast<py::ssize_t>(i)) = f.lock ? band_of_row(*f.lock, f.dots[i].v_px) : -1;
+            return out;
+          },
+          "(N,) index into lock.bands of each dot's band, -1: none")
       .def("__len__", [](const DotFrame& f) { return f.dots.size(); });
 
   py::class_<Status>(m, "Status")

@@ -161,6 +161,82 @@ Error read_dot(Reader& r, Dot& d) {
   return Error::kOk;
 }
 
+// ---- lock label (dot_frame, version 2) -------------------------------------------------
+
+constexpr uint8_t kLockCaught = 1u << 0;
+constexpr uint8_t kLockLocked = 1u << 1;
+constexpr uint8_t kBandSeveral = 1u << 0;
+
+Error write_lock_label(Writer& w, const LockLabel& l) {
+  if (l.bands.size() > kMaxLockBands) return Error::kOutOfRange;
+  const bool steered = l.emitter != 0;
+  if (!steered && (l.emission_index != 0 || l.predicted_start_ns != 0 || l.caught || l.locked))
+    return Error::kOutOfRange;
+  if (l.locked && !l.caught) return Error::kOutOfRange;
+  int64_t first[kMaxLockBands], last[kMaxLockBands];
+  for (std::size_t i = 0; i < l.bands.size(); ++i) {
+    const LockBand& b = l.bands[i];
+    if (!to_fixed(b.first_row_px, detail::kPixelScale, 0, 0xFFFF, first[i]) ||
+        !to_fixed(b.last_row_px, detail::kPixelScale, 0, 0xFFFF, last[i]) || last[i] < first[i] ||
+        (i > 0 && first[i] <= last[i - 1]) || (b.emitter == 0 && b.emission_index != 0))
+      return Error::kOutOfRange;
+  }
+  w.u8(static_cast<uint8_t>((l.caught ? kLockCaught : 0) | (l.locked ? kLockLocked : 0)));
+  w.u8(static_cast<uint8_t>(l.bands.size()));
+  w.u16(0);
+  w.u32(l.emitter);
+  w.i64(l.emission_index);
+  w.i64(l.predicted_start_ns);
+  for (std::size_t i = 0; i < l.bands.size(); ++i) {
+    const LockBand& b = l.bands[i];
+    w.u16(static_cast<uint16_t>(first[i]));
+    w.u16(static_cast<uint16_t>(last[i]));
+    w.u8(b.several ? kBandSeveral : 0);
+    w.u8(0);
+    w.u16(0);
+    w.u32(b.emitter);
+    w.i64(b.emission_index);
+  }
+  return Error::kOk;
+}
+
+// Reads the label that follows the dots; r spans exactly the rest of the payload.
+Error read_lock_label(Reader& r, LockLabel& l) {
+  const uint8_t flags = r.u8();
+  const uint8_t n_bands = r.u8();
+  const uint16_t reserved = r.u16();
+  l.emitter = r.u32();
+  l.emission_index = r.i64();
+  l.predicted_start_ns = r.i64();
+  if (r.failed()) return Error::kBadLength;
+  l.caught = flags & kLockCaught;
+  l.locked = flags & kLockLocked;
+  if ((flags & ~(kLockCaught | kLockLocked)) != 0 || reserved != 0 || n_bands > kMaxLockBands ||
+      (l.locked && !l.caught))
+    return Error::kBadField;
+  if (l.emitter == 0 && (flags != 0 || l.emission_index != 0 || l.predicted_start_ns != 0))
+    return Error::kBadField;
+  if (r.remaining() != std::size_t{n_bands} * kLockBandBytes) return Error::kBadLength;
+  l.bands.resize(n_bands);
+  uint16_t prev_last = 0;
+  for (std::size_t i = 0; i < l.bands.size(); ++i) {
+    LockBand& b = l.bands[i];
+    const uint16_t first = r.u16(), last = r.u16();
+    const uint8_t band_flags = r.u8(), res8 = r.u8();
+    const uint16_t res16 = r.u16();
+    b.emitter = r.u32();
+    b.emission_index = r.i64();
+    if ((band_flags & ~kBandSeveral) != 0 || res8 != 0 || res16 != 0 || last < first ||
+        (i > 0 && first <= prev_last) || (b.emitter == 0 && b.emission_index != 0))
+      return Error::kBadField;
+    prev_last = last;
+    b.first_row_px = static_cast<float>(first / detail::kPixelScale);
+    b.last_row_px = static_cast<float>(last / detail::kPixelScale);
+    b.several = band_flags & kBandSeveral;
+  }
+  return Error::kOk;
+}
+
 // ---- payload writers --------------------------------------------------------------------
 
 Error write_payload(Writer& w, const DeviceInfo& m) {
@@ -211,6 +287,7 @@ Error write_payload(Writer& w, const DotFrame& f) {
   w.u16(0);
   for (const Dot& d : f.dots)
     if (Error e = write_dot(w, d); e != Error::kOk) return e;
+  if (f.lock) return write_lock_label(w, *f.lock);
   return Error::kOk;
 }
 
@@ -374,7 +451,7 @@ Error read_payload(Reader& r, DeviceInfo& m) {
   return finish(r);
 }
 
-Error read_payload(Reader& r, DotFrame& f) {
+Error read_dot_frame(Reader& r, uint8_t version, DotFrame& f) {
   f.sequence = r.u32();
   f.slot = r.u8();
   const uint8_t reserved = r.u8();
@@ -390,10 +467,17 @@ Error read_payload(Reader& r, DotFrame& f) {
   if (reserved != 0 || reserved2 != 0 || count > kMaxDots || f.width_px > kMaxImageDim ||
       f.height_px > kMaxImageDim)
     return Error::kBadField;
-  if (r.remaining() != std::size_t{count} * kDotBytes) return Error::kBadLength;
+  const std::size_t dot_bytes = std::size_t{count} * kDotBytes;
+  if (version == kBaseVersion ? r.remaining() != dot_bytes
+                              : r.remaining() < dot_bytes + kLockLabelBytes)
+    return Error::kBadLength;
   f.dots.resize(count);
   for (Dot& d : f.dots)
     if (Error e = read_dot(r, d); e != Error::kOk) return e;
+  if (version == kLockLabelVersion) {
+    f.lock.emplace();
+    if (Error e = read_lock_label(r, *f.lock); e != Error::kOk) return e;
+  }
   return finish(r);
 }
 
@@ -512,18 +596,24 @@ Error read_payload(Reader& r, SlotSchedule& s) {
 }
 
 template <std::size_t I = 0>
-Error read_typed(uint8_t type, Reader& r, Payload& out) {
+Error read_typed(uint8_t type, uint8_t version, Reader& r, Payload& out) {
   if constexpr (I == std::variant_size_v<Payload>) {
     (void)type;
+    (void)version;
     (void)r;
     (void)out;
     return Error::kUnknownType;
   } else {
     if (static_cast<uint8_t>(kTypeOfIndex[I]) == type) {
       out.emplace<I>();
-      return read_payload(r, std::get<I>(out));
+      if constexpr (std::is_same_v<std::variant_alternative_t<I, Payload>, DotFrame>) {
+        return read_dot_frame(r, version, std::get<I>(out));
+      } else {
+        if (version != kBaseVersion) return Error::kBadVersion;
+        return read_payload(r, std::get<I>(out));
+      }
     }
-    return read_typed<I + 1>(type, r, out);
+    return read_typed<I + 1>(type, version, r, out);
   }
 }
 
@@ -567,7 +657,7 @@ DecodeResult decode(const uint8_t* data, std::size_t size) {
     res.error = Error::kBadCrc;
     return res;
   }
-  if (h.version != kProtocolVersion) {
+  if (h.version < kBaseVersion || h.version > kProtocolVersion) {
     res.error = Error::kBadVersion;
     return res;
   }
@@ -577,7 +667,7 @@ DecodeResult decode(const uint8_t* data, std::size_t size) {
   }
   Reader r(data + kHeaderBytes, h.payload_len);
   res.message.module_id = h.module_id;
-  res.error = read_typed(h.type, r, res.message.payload);
+  res.error = read_typed(h.type, h.version, r, res.message.payload);
   if (res.error != Error::kOk) return res;
   if (auto* f = std::get_if<DotFrame>(&res.message.payload)) f->module_id = h.module_id;
   if (h.flags & kFlagAuthenticated) {
@@ -597,7 +687,8 @@ Error encode_message(uint64_t module_id, const Payload& payload, const AuthKey* 
   Writer w(out);
   w.u8('P');
   w.u8('T');
-  w.u8(kProtocolVersion);
+  const auto* frame = std::get_if<DotFrame>(&payload);
+  w.u8(frame && frame->lock ? kLockLabelVersion : kBaseVersion);
   w.u8(static_cast<uint8_t>(kTypeOfIndex[payload.index()]));
   w.u8(key ? kFlagAuthenticated : 0);
   w.u8(0);

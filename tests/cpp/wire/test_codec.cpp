@@ -243,7 +243,7 @@ TEST(WireDecode, StructuralErrorsWithValidCrcs) {
   ASSERT_EQ(encode_dot_frame(sample_frame(3), b), Error::kOk);
   {
     auto c = b;
-    c[2] = 2;  // version
+    c[2] = kProtocolVersion + 1;  // a version this codec does not know
     fix_crcs(c);
     EXPECT_EQ(decode(c).error, Error::kBadVersion);
   }

@@ -38,6 +38,22 @@ json dots_json(const DotFrame& f) {
   return d;
 }
 
+json lock_json(const LockLabel& l) {
+  json bands = json::array();
+  for (const LockBand& b : l.bands)
+    bands.push_back({{"first_row_px", double(b.first_row_px)},
+                     {"last_row_px", double(b.last_row_px)},
+                     {"emitter", b.emitter},
+                     {"emission_index", b.emission_index},
+                     {"several", b.several}});
+  return {{"emitter", l.emitter},
+          {"emission_index", l.emission_index},
+          {"predicted_start_ns", l.predicted_start_ns},
+          {"caught", l.caught},
+          {"locked", l.locked},
+          {"bands", bands}};
+}
+
 // The same field names as the Python binding's to_dict().
 json to_json(const Payload& p) {
   return std::visit(
@@ -68,6 +84,7 @@ json to_json(const Payload& p) {
                {"width_px", m.width_px},
                {"height_px", m.height_px}};
           j.update(dots_json(m));
+          if (m.lock) j["lock"] = lock_json(*m.lock);
         } else if constexpr (std::is_same_v<T, Status>) {
           j = {{"module_time_ns", m.module_time_ns},
                {"frames_captured", m.frames_captured},

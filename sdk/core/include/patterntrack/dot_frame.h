@@ -7,6 +7,7 @@
 
 #include <array>
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 namespace pt {
@@ -38,6 +39,38 @@ enum FrameFlags : uint16_t {
   kFrameDotsTruncated = 1u << 4,       // more dots found than the frame may carry
 };
 
+// One emission band of a rolling-shutter frame (a global-shutter frame is one
+// band): the rows one pulse lit, and which tracked emitter fired it.
+struct LockBand {
+  float first_row_px = 0;      // v of the band's first and last dots (stream rows)
+  float last_row_px = 0;       // a dot whose v lies in [first, last] belongs to the band
+  uint32_t emitter = 0;        // emitter track id; 0: no tracked emitter explains the band
+  int64_t emission_index = 0;  // that emitter's emission (0 when emitter is 0)
+  bool several = false;        // too tall for one pulse: two or more emissions lit it
+};
+
+// What the passive lock says of a frame of free-running emitters: the emitter
+// track the exposure was steered at and which of its emissions. Ids and
+// indices are the module's own: an emitter id stays while its track lives;
+// consecutive emissions of one emitter count up by one.
+struct LockLabel {
+  uint32_t emitter = 0;            // track steered at; 0: sweeping (nothing else is set)
+  int64_t emission_index = 0;      // the emission aimed at
+  int64_t predicted_start_ns = 0;  // module clock: when the lock expected that pulse
+  bool caught = false;             // a band of the frame holds that pulse
+  bool locked = false;             // caught, and the track's timing is sharp
+  std::vector<LockBand> bands;     // in row order, disjoint
+};
+
+// Index into label.bands of the band holding row v_px, or -1.
+inline int band_of_row(const LockLabel& label, float v_px) {
+  for (std::size_t i = 0; i < label.bands.size(); ++i) {
+    if (v_px >= label.bands[i].first_row_px && v_px <= label.bands[i].last_row_px)
+      return static_cast<int>(i);
+  }
+  return -1;
+}
+
 struct DotFrame {
   uint64_t module_id = 0;         // the module's unique id (from its SoC serial)
   uint32_t sequence = 0;          // frame counter, wraps
@@ -49,6 +82,7 @@ struct DotFrame {
   uint16_t width_px = 0;          // image size the pixel coordinates refer to
   uint16_t height_px = 0;
   std::vector<Dot> dots;
+  std::optional<LockLabel> lock;  // set when the module locks on to free-running emitters
 };
 
 }  // namespace pt

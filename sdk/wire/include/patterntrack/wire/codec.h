@@ -48,9 +48,13 @@ struct HeaderView {
 // Needs kHeaderBytes; checks magic, header CRC-16 and length limits (not the version).
 Error parse_header(const uint8_t* data, std::size_t size, HeaderView& out);
 
-// Bytes on the wire of a dot frame with n dots (header through CRC).
+// Bytes on the wire of a dot frame with n dots (header through CRC), without a lock label.
 constexpr std::size_t dot_frame_message_bytes(std::size_t n) {
   return kHeaderBytes + kDotFrameFixedBytes + n * kDotBytes + kCrcBytes;
+}
+// The same frame with a lock label of `bands` bands (version 2).
+constexpr std::size_t labelled_dot_frame_message_bytes(std::size_t n, std::size_t bands) {
+  return dot_frame_message_bytes(n) + kLockLabelBytes + bands * kLockBandBytes;
 }
 
 }  // namespace pt::wire

@@ -1,4 +1,4 @@
-// Wire protocol v1: message types, error codes and the in-memory form of every message.
+// Wire protocol v2: message types, error codes and the in-memory form of every message.
 //
 // The byte layout of each message is in sdk/wire/PROTOCOL.md; this header holds the
 // decoded (SI unit) form. Module -> host: DeviceInfo, DotFrame (pt::DotFrame), Status,
@@ -17,7 +17,12 @@
 
 namespace pt::wire {
 
-inline constexpr uint8_t kProtocolVersion = 1;
+// Version 2 adds the lock label to dot_frame; every other type keeps its version 1
+// layout and is sent as version 1. A dot frame without a label goes out as version 1
+// too, so a version 1 reader keeps working with a module that does not lock.
+inline constexpr uint8_t kProtocolVersion = 2;          // highest version this codec reads
+inline constexpr uint8_t kBaseVersion = 1;              // every type's first layout
+inline constexpr uint8_t kLockLabelVersion = 2;         // dot_frame with the lock label
 inline constexpr std::size_t kHeaderBytes = 18;         // magic .. header CRC-16
 inline constexpr std::size_t kCrcBytes = 4;             // CRC-32C trailer
 inline constexpr std::size_t kAuthBytes = 40;           // counter (8) + HMAC-SHA256 tag (32)
@@ -28,6 +33,9 @@ inline constexpr std::size_t kMaxPayloadBytes =
 inline constexpr std::size_t kDotBytes = 12;            // one dot on the wire
 inline constexpr std::size_t kDotFrameFixedBytes = 32;  // dot frame payload before the dots
 inline constexpr std::size_t kMaxDots = 1024;           // dots one frame may carry
+inline constexpr std::size_t kLockLabelBytes = 24;      // lock label before its bands
+inline constexpr std::size_t kLockBandBytes = 20;       // one band of the lock label
+inline constexpr std::size_t kMaxLockBands = 32;        // bands one lock label may carry
 inline constexpr std::size_t kMaxDistortion = 8;        // distortion coefficients in DeviceInfo
 inline constexpr std::size_t kCameraModelChars = 24;    // NUL-padded ASCII
 inline constexpr std::size_t kMaxSlots = 16;            // slots in a superframe
@@ -59,7 +67,7 @@ enum class Error : uint8_t {
   kTruncated = 1,    // fewer bytes than the header says / than a header needs
   kTooLarge = 2,     // message longer than kMaxMessageBytes, or trailing bytes
   kBadMagic = 3,     // not "PT"
-  kBadVersion = 4,   // version byte is not kProtocolVersion
+  kBadVersion = 4,   // version byte unknown, or not one this type is sent with
   kUnknownType = 5,  // well-formed message of a type this codec does not know
   kBadLength = 6,    // payload length does not match the type / counts
   kBadHeaderCrc = 7,
