@@ -94,11 +94,12 @@ if(PT_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
   add_subdirectory(bench)
 endif()
 
-# Passive emitter lock (firmware stages) and the timing models of the world it
-# is tested against (simulator: tests and benchmarks only, not in patterntrackd).
+# Passive emitter lock (firmware stages, run by patterntrackd with lock.emitters
+# "free-running") and the timing models of the world it is tested against
+# (simulator: tests and benchmarks only, not in patterntrackd).
 target_sources(pt_firmware PRIVATE src/control_delay_estimator.cpp src/emission_bands.cpp
                                    src/emitter_track.cpp src/emitter_discovery.cpp
-                                   src/passive_lock.cpp)
+                                   src/passive_lock.cpp src/emitter_lock_stage.cpp)
 if(PT_BUILD_TESTS OR PT_BUILD_BENCH)
   add_library(pt_emitter_sim STATIC sim/emitter_timing_model.cpp sim/camera_timing_model.cpp
                                     sim/lock_simulation.cpp)

@@ -208,6 +208,31 @@ const std::vector<Field<SlotClockConfig>>& slot_clock_fields() {
   return f;
 }
 
+const std::vector<Field<EmitterLockConfig>>& lock_fields() {
+  using C = EmitterLockConfig;
+  static const std::vector<Field<C>> f = {
+      {"emitters", &C::emitters, 0, 0,
+       "`free-running`: the phones' emitters keep their own clocks; the passive lock finds "
+       "their pulses, steers the camera onto them (OV5647 frame durations, IMX296 trigger "
+       "times) and labels every dot frame (wire version 2); needs `slot_clock.mode` off. "
+       "`controlled`: emitters obey the host's slots",
+       1, "controlled|free-running"},
+      {"line_us", &C::line_us, 0.1, 1000,
+       "sensor line time of the mode, us (rolling shutter; the OV5647's 640x480:10 mode: "
+       "31.75)"},
+      {"sensor_rows_per_row", &C::sensor_rows_per_row, 0, 64,
+       "sensor rows per stream row (binning, ISP scaling); 0: the sensor mode's rows / "
+       "`camera.height`"},
+      {"max_frame_us", &C::max_frame_us, 1000, 1e7, "longest frame the lock may ask for, us"},
+      {"sweep_exposure_us", &C::sweep_exposure_us, 10, 1e5,
+       "global shutter: exposure of the sweep that finds the pulses, us"},
+      {"emitter_hz", &C::emitter_hz, 1, 1000, "nominal emission cycle of the phones, Hz"},
+      {"target_row", &C::target_row, -1, 8192,
+       "rolling shutter: stream row whose exposure catches the chosen pulse (-1: middle)"},
+  };
+  return f;
+}
+
 std::string number_text(double v) {
   std::ostringstream ss;
   ss.precision(8);
@@ -383,6 +408,7 @@ std::vector<ConfigKey> config_keys() {
   add_key(kSlotMode, &k);
   add_keys("slot_clock", schedule_fields(), &k);
   add_keys("slot_clock", slot_clock_fields(), &k);
+  add_keys("lock", lock_fields(), &k);
   return k;
 }
 
@@ -494,6 +520,14 @@ DaemonConfig parse_config_text(const std::string& text, const std::string& origi
     }
     if (sc.mode == SlotMode::kTrigger && sc.gpio_line < 0) {
       s->fail(s->key("gpio_line"), "trigger mode needs the trigger GPIO line");
+    }
+    s->done();
+  }
+  if (auto s = top.sub("lock")) {
+    s->read(lock_fields(), &c.lock);
+    if (c.lock.free_running() && c.slot.mode != SlotMode::kOff) {
+      s->fail(s->key("emitters"),
+              "free-running emitters replace the slot clock: set slot_clock.mode \"off\"");
     }
     s->done();
   }

@@ -56,6 +56,19 @@ struct SimSourceConfig {
   bool start_with_schedule = false;
 };
 
+// Free-running emitters (docs/emitter-lock.md): the passive lock finds the
+// peers' pulses and steers the camera onto them instead of the slot clock.
+struct EmitterLockConfig {
+  std::string emitters = "controlled";  // "controlled" (slot clock) or "free-running"
+  double line_us = 31.75;               // sensor line time (rolling shutter), us
+  double sensor_rows_per_row = 0;       // sensor rows per stream row; 0: mode rows / height
+  uint32_t max_frame_us = 100000;       // longest frame the lock may ask for
+  uint32_t sweep_exposure_us = 1500;    // global shutter: exposure while sweeping
+  double emitter_hz = 60;               // nominal emitter cycle of the phones
+  double target_row = -1;               // rolling: row that catches the pulse; -1: middle
+  bool free_running() const { return emitters == "free-running"; }
+};
+
 struct DaemonConfig {
   uint64_t module_id = 0;  // 0: derived from the SoC serial (or machine id)
   LogLevel log_level = LogLevel::kInfo;
@@ -68,6 +81,7 @@ struct DaemonConfig {
   std::optional<Plane> plane;  // fixed surface until the host sends one
   LinkParams link;
   SlotClockConfig slot;
+  EmitterLockConfig lock;
   std::string key_file;      // 32-byte pairing key (raw or 64 hex chars); "" = not paired
   std::string counter_file;  // last accepted auth counter, kept across restarts
   int status_period_ms = 1000;

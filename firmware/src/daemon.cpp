@@ -206,12 +206,16 @@ int run_daemon(const DaemonOptions& opt, const std::atomic<bool>& stop) {
 }
 
 Daemon::Daemon(const DaemonOptions& opt, DaemonConfig config)
+    : Daemon(opt, std::move(config), nullptr) {}
+
+Daemon::Daemon(const DaemonOptions& opt, DaemonConfig config, std::unique_ptr<FrameSource> source,
+               TriggerSink* trigger)
     : opt_(opt),
       cfg_(std::move(config)),
       bad_frame_log_("bad frames", kBadFrameBurst, kBadFrameIntervalNs) {
   if (cfg_.module_id == 0) cfg_.module_id = default_module_id();
   std::string err;
-  if (!parse_source_spec(opt_.source, &source_spec_, &err) ||
+  if ((!source && !parse_source_spec(opt_.source, &source_spec_, &err)) ||
       !parse_link_spec(opt_.link, &link_spec_, &err)) {
     throw StartError(2, err);
   }
@@ -238,14 +242,12 @@ Daemon::Daemon(const DaemonOptions& opt, DaemonConfig config)
   }
 
   try {
-    source_ = make_source(source_spec_, cfg_, opt_.once);
+    source_ = source ? std::move(source) : make_source(source_spec_, cfg_, opt_.once);
     source_->start();
   } catch (const SourceError& e) {
     throw StartError(1, "cannot start source " + opt_.source + ": " + e.what());
   }
-  if (source_spec_.kind != SourceSpec::Kind::kLibcamera) {
-    folder_source_ = static_cast<FileSource*>(source_.get());
-  }
+  if (!source_->is_camera()) folder_source_ = dynamic_cast<FileSource*>(source_.get());
   PT_INFO("source " << source_->name() << ", camera " << source_->camera().width() << "x"
                     << source_->camera().height());
 
@@ -296,6 +298,7 @@ Daemon::Daemon(const DaemonOptions& opt, DaemonConfig config)
   }
 #endif
 
+  if (cfg_.lock.free_running()) start_emitter_lock(trigger);
   if (cfg_.plane) host_surface_.plane = cfg_.plane;
   frame_.module_id = cfg_.module_id;
   last_status_ns_ = rate_t0_ns_ = monotonic_now_ns();
@@ -305,6 +308,63 @@ Daemon::Daemon(const DaemonOptions& opt, DaemonConfig config)
 }
 
 Daemon::~Daemon() = default;
+
+void Daemon::start_emitter_lock(TriggerSink* injected) {
+  try {
+    emitter_lock_ = std::make_unique<EmitterLockStage>(cfg_, settings_.exposure_us);
+  } catch (const std::invalid_argument& e) {
+    throw StartError(2, std::string("lock: ") + e.what());
+  }
+  const bool camera = source_->is_camera();
+  if (!emitter_lock_->rolling_shutter() && camera) {
+    trigger_sink_ = injected;
+#ifdef PT_HAVE_GPIOD
+    if (!trigger_sink_) {
+      if (cfg_.slot.gpio_line < 0) {
+        throw StartError(2,
+                         "lock: free-running emitters on the imx296 need the trigger line "
+                         "(slot_clock.gpio_line)");
+      }
+      try {
+        trigger_ = std::make_unique<GpioTrigger>(cfg_.slot.gpio_chip, cfg_.slot.gpio_line,
+                                                 int64_t{settings_.exposure_us} * 1000);
+      } catch (const std::exception& e) {
+        throw StartError(1, std::string("cannot start the GPIO trigger: ") + e.what());
+      }
+      trigger_sink_ = trigger_.get();
+    }
+#endif
+    if (!trigger_sink_) {
+      throw StartError(1,
+                       "lock: free-running emitters on the imx296 need libgpiod for the "
+                       "trigger; this build has none");
+    }
+    fire_start_triggers();
+  }
+  PT_INFO("free-running emitters: passive lock on, "
+          << (!camera                            ? "labels only (the source cannot be steered)"
+              : emitter_lock_->rolling_shutter() ? "steering frame durations"
+                                                 : "steering trigger times"));
+}
+
+void Daemon::fire_start_triggers() {
+  if (!trigger_sink_) return;
+  for (const LockSteering& t : emitter_lock_->start_triggers(monotonic_now_ns() + kSecondNs / 20))
+    trigger_sink_->fire_at(t.trigger_ns, t.trigger_exposure_ns);
+}
+
+void Daemon::restart_emitter_lock(uint32_t exposure_us) {
+  emitter_lock_->restart(exposure_us);
+  fire_start_triggers();
+}
+
+int64_t Daemon::steer_emitter_lock(const SourceFrame& f) {
+  const LockSteering s = emitter_lock_->on_frame(f, &frame_);
+  if (!source_->is_camera()) return 0;
+  if (trigger_sink_ && s.trigger_ns > 0)
+    trigger_sink_->fire_at(s.trigger_ns, s.trigger_exposure_ns);
+  return s.frame_duration_ns;
+}
 
 void Daemon::announce() {
   std::string err;
@@ -375,6 +435,7 @@ void Daemon::apply(HostChanges ch) {
     if (s.exposure_us != settings_.exposure_us || s.analogue_gain != settings_.analogue_gain) {
       source_->set_exposure(s.exposure_us, s.analogue_gain);
       phase_lock_->set_exposure_ns(int64_t{s.exposure_us} * 1000);
+      if (emitter_lock_) restart_emitter_lock(s.exposure_us);
     }
     try {
       proc_->detector() = Detector(s.detector);
@@ -404,6 +465,7 @@ void Daemon::on_timeout(const std::atomic<bool>& stop) {
                            << " ms; restarting the camera");
   source_->stop();
   sequence_offset_ = next_sequence_;
+  if (emitter_lock_) restart_emitter_lock(settings_.exposure_us);
   for (int attempt = 0; !stop.load(); ++attempt) {
     try {
       source_->start();
@@ -438,7 +500,9 @@ void Daemon::on_frame(SourceFrame& f) {
     return;
   }
   int64_t duration = 0;
-  if (cfg_.slot.mode == SlotMode::kPhaseLock && source_->is_camera()) {
+  if (emitter_lock_) {
+    duration = steer_emitter_lock(f);
+  } else if (cfg_.slot.mode == SlotMode::kPhaseLock && source_->is_camera()) {
     if (f.control_delay_frames >= 0) phase_lock_->set_control_delay_frames(f.control_delay_frames);
     duration = phase_lock_->on_frame(f.timestamp_ns);
   }
@@ -475,7 +539,8 @@ void Daemon::send_status(int64_t now) {
   s.frames_dropped = static_cast<uint32_t>(ls.dropped);
   s.auth_rejects = static_cast<uint32_t>(host_->auth_rejects());
   s.frame_rate_hz = std::round(frame_rate_ * 1000) / 1000;
-  if (phase_lock_->locked()) s.flags |= wire::kStatusSlotLocked;
+  if (emitter_lock_ ? emitter_lock_->locked() : phase_lock_->locked())
+    s.flags |= wire::kStatusSlotLocked;
   if (host_surface_.plane || host_surface_.depth) s.flags |= wire::kStatusSurfaceSet;
   if (!cfg_.key_file.empty()) s.flags |= wire::kStatusPaired;
   if (host_->time_synced_recently(now)) s.flags |= wire::kStatusTimeSynced;

@@ -19,12 +19,14 @@
 #include <vector>
 
 #include "config.h"
+#include "emitter_lock_stage.h"
 #include "host_control.h"
 #include "links/link.h"
 #include "log.h"
 #include "pipeline.h"
 #include "slot_clock.h"
 #include "sources/frame_source.h"
+#include "trigger_sink.h"
 
 namespace pt::fw {
 
@@ -70,6 +72,11 @@ class Daemon {
  public:
   // Sets every stage up; throws StartError.
   Daemon(const DaemonOptions& options, DaemonConfig config);
+  // The same with a source made elsewhere (options.source is then only its
+  // name; a test's camera model) and, for a global-shutter lock, where its
+  // trigger times go (else the GPIO trigger of slot_clock.gpio_chip/line).
+  Daemon(const DaemonOptions& options, DaemonConfig config, std::unique_ptr<FrameSource> source,
+         TriggerSink* trigger = nullptr);
   ~Daemon();
   Daemon(const Daemon&) = delete;
   Daemon& operator=(const Daemon&) = delete;
@@ -86,6 +93,11 @@ class Daemon {
  private:
   void announce();
   void send_status(int64_t now_ns);
+  void start_emitter_lock(TriggerSink* injected);
+  void fire_start_triggers();  // global-shutter lock: the trigger train's first exposures
+  void restart_emitter_lock(uint32_t exposure_us);
+  // The lock's steering for this frame: the frame duration to request (0: none).
+  int64_t steer_emitter_lock(const SourceFrame& f);
   // Stops the stages and logs the summary; the exit code (a finite run that
   // delivered nothing: 1).
   int finish(bool finite);
@@ -104,6 +116,8 @@ class Daemon {
 #ifdef PT_HAVE_GPIOD
   std::unique_ptr<GpioTrigger> trigger_;
 #endif
+  std::unique_ptr<EmitterLockStage> emitter_lock_;  // lock.emitters "free-running"
+  TriggerSink* trigger_sink_ = nullptr;             // global-shutter lock: its exposures
   LogLimiter bad_frame_log_;
 
   HostSettings settings_;

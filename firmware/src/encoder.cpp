@@ -127,6 +127,22 @@ std::string dot_frame_json(const DotFrame& frame) {
             {"width", frame.width_px},
             {"height", frame.height_px},
             {"dots", std::move(dots)}};
+  if (frame.lock) {
+    const LockLabel& l = *frame.lock;
+    json bands = json::array();
+    for (const LockBand& b : l.bands)
+      bands.push_back({{"first_row", round_to(b.first_row_px, 1e-4)},
+                       {"last_row", round_to(b.last_row_px, 1e-4)},
+                       {"emitter", b.emitter},
+                       {"emission_index", b.emission_index},
+                       {"several", b.several}});
+    j["lock"] = {{"emitter", l.emitter},
+                 {"emission_index", l.emission_index},
+                 {"predicted_start_ns", l.predicted_start_ns},
+                 {"caught", l.caught},
+                 {"locked", l.locked},
+                 {"bands", std::move(bands)}};
+  }
   return j.dump();
 }
 

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cerrno>
 #include <cstring>
+#include <optional>
 #include <stdexcept>
 
 #include "log.h"
@@ -70,28 +71,53 @@ void GpioTrigger::set_exposure_ns(int64_t exposure_ns) {
   exposure_ns_ = exposure_ns;
 }
 
+void GpioTrigger::fire_at(int64_t start_ns, int64_t exposure_ns) {
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    queued_.push_back({start_ns, exposure_ns});
+  }
+  cv_.notify_all();
+}
+
+void GpioTrigger::pulse(int64_t t, int64_t exposure) {
+  sleep_until_ns(t);
+  if (write_level_(kTriggerExposeLevel) != 0) {
+    PT_WARN("GPIO trigger: cannot set the line: " << std::strerror(errno));
+    return;
+  }
+  sleep_until_ns(t + std::max<int64_t>(exposure - kTriggerExtraExposureNs, 1000));
+  write_level_(kTriggerIdleLevel);
+  ++pulses_;
+}
+
 void GpioTrigger::run() {
   for (;;) {
     SlotSchedule s;
     int64_t exposure;
+    std::optional<Pulse> queued;
     {
       std::unique_lock<std::mutex> lock(mutex_);
       cv_.wait_for(lock, std::chrono::milliseconds(100),
-                   [&] { return stop_ || schedule_.valid(); });
+                   [&] { return stop_ || schedule_.valid() || !queued_.empty(); });
       if (stop_) return;
-      if (!schedule_.valid()) continue;
+      if (!queued_.empty()) {
+        queued = queued_.front();
+        queued_.pop_front();
+      } else if (!schedule_.valid()) {
+        continue;
+      }
       s = schedule_;
       exposure = exposure_ns_;
     }
-    const int64_t t = next_trigger_ns(s, monotonic_now_ns() + kWakeEarlyNs, exposure);
-    sleep_until_ns(t);
-    if (write_level_(kTriggerExposeLevel) != 0) {
-      PT_WARN("GPIO trigger: cannot set the line: " << std::strerror(errno));
+    if (queued) {
+      if (queued->start_ns < monotonic_now_ns() + kWakeEarlyNs / 4) {
+        ++late_;
+        continue;
+      }
+      pulse(queued->start_ns, queued->exposure_ns);
       continue;
     }
-    sleep_until_ns(t + std::max<int64_t>(exposure - kTriggerExtraExposureNs, 1000));
-    write_level_(kTriggerIdleLevel);
-    ++pulses_;
+    pulse(next_trigger_ns(s, monotonic_now_ns() + kWakeEarlyNs, exposure), exposure);
   }
 }
 

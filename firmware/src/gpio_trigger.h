@@ -9,17 +9,22 @@
 // superframe. The line is high from the moment it is claimed until it is
 // released. No schedule: no pulses. Opening a missing chip or a busy line
 // throws std::runtime_error.
+// Free-running emitters (passive_lock.h): fire_at() queues single exposures
+// the lock planned instead; a pulse whose start has passed when its turn
+// comes is skipped (late_pulses()), never sent late.
 #pragma once
 
 #include <atomic>
 #include <condition_variable>
 #include <cstdint>
+#include <deque>
 #include <functional>
 #include <mutex>
 #include <string>
 #include <thread>
 
 #include "slot_clock.h"
+#include "trigger_sink.h"
 
 struct gpiod_chip;
 struct gpiod_line;
@@ -32,7 +37,7 @@ constexpr int kTriggerExposeLevel = 0;
 // The IMX296 exposes for the low pulse's width plus this (Raspberry Pi's GS camera notes).
 constexpr int64_t kTriggerExtraExposureNs = 14'260;
 
-class GpioTrigger {
+class GpioTrigger : public TriggerSink {
  public:
   // Sets the line to a level, 0 on success (errno set on failure).
   using LevelWriter = std::function<int(int level)>;
@@ -47,11 +52,17 @@ class GpioTrigger {
 
   void set_schedule(const SlotSchedule& schedule);
   void set_exposure_ns(int64_t exposure_ns);
+  void fire_at(int64_t start_ns, int64_t exposure_ns) override;
   uint64_t pulses() const { return pulses_.load(); }
+  uint64_t late_pulses() const { return late_.load(); }
 
  private:
+  struct Pulse {
+    int64_t start_ns, exposure_ns;
+  };
   void run();
   void stop_thread();
+  void pulse(int64_t start_ns, int64_t exposure_ns);
 
   gpiod_chip* chip_ = nullptr;
   gpiod_line* line_ = nullptr;
@@ -60,8 +71,10 @@ class GpioTrigger {
   std::condition_variable cv_;
   SlotSchedule schedule_;
   int64_t exposure_ns_;
+  std::deque<Pulse> queued_;  // fire_at(), oldest first
   bool stop_ = false;
   std::atomic<uint64_t> pulses_{0};
+  std::atomic<uint64_t> late_{0};
   std::thread thread_;
 };
 

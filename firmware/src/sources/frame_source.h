@@ -35,6 +35,9 @@ struct SourceFrame {
   uint32_t sequence = 0;
   uint32_t exposure_us = 0;
   uint32_t row_time_ns = 0;
+  // The frame's own duration as the sensor echoes it (libcamera FrameDuration),
+  // ns; 0 not reported (capture folders).
+  int64_t frame_duration_ns = 0;
   // Frames until a frame-duration request shows, as measured by a camera
   // from its frames' metadata; -1 not known (yet).
   int control_delay_frames = -1;

@@ -250,7 +250,9 @@ class LibcameraSource : public FrameSource {
     frame->surface = Surface{};
     frame->sequence = fm.sequence;
     frame->name = std::to_string(frame->sequence);
+    frame->frame_duration_ns = 0;
     if (const auto fd = md.get(controls::FrameDuration)) {
+      frame->frame_duration_ns = *fd * 1000;
       const int before = duration_meter_.delay_frames();
       const int delay = duration_meter_.on_frame(fm.sequence, *fd * 1000);
       if (delay >= 0 && delay != before) {

@@ -12,6 +12,6 @@ if(TARGET pt_emitter_sim)
   # Passive emitter lock: stages and closed loop on the timing models.
   pt_add_gtest(test_emitter_lock
     SOURCES test_emitter_timing_models.cpp test_emission_bands.cpp test_control_delay.cpp
-            test_passive_lock.cpp
-    LIBS pt_emitter_sim)
+            test_passive_lock.cpp test_emitter_lock_daemon.cpp
+    LIBS pt_emitter_sim nlohmann_json::nlohmann_json ${OpenCV_LIBS})
 endif()

@@ -1,0 +1,64 @@
+// EmitterLockStage: the passive lock (passive_lock.h) inside patterntrackd.
+//
+// With lock.emitters "free-running" the daemon hands every processed frame
+// here. The lock's inputs come from the source's per-frame metadata:
+// SensorTimestamp (readout start of the first row) = the frame's first-row
+// exposure start + its exposure, the echoed ExposureTime and FrameDuration,
+// and the detected dots' rows. Its outputs: the label of the dot frame (wire
+// version 2: emitter track, emission index, caught/locked, every band) and
+// the steering of the camera: the frame duration to request with this
+// frame's buffer (rolling shutter, OV5647) or the next exposure to trigger
+// (global shutter, IMX296). A source that cannot be steered (a capture
+// folder) still gets its frames' bands labelled once the lock tracks pulses;
+// its frames stay "sweeping" (emitter 0), as nothing can aim them.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+
+#include "config.h"
+#include "passive_lock.h"
+#include "patterntrack/dot_frame.h"
+#include "sources/frame_source.h"
+
+namespace pt::fw {
+
+// The lock's configuration from the daemon's (camera, slot_clock.min_frame_us, lock).
+PassiveLockConfig passive_lock_config(const DaemonConfig& config, uint32_t exposure_us);
+
+// The lock's view of one source frame.
+FrameMetadata lock_metadata(const SourceFrame& frame);
+
+// The wire form of the lock's output: ids -1 become 0, at most
+// wire::kMaxLockBands bands (the fullest kept), bands whose rows touch merged.
+LockLabel wire_lock_label(const LockOutput& output);
+
+struct LockSteering {
+  int64_t frame_duration_ns = 0;  // rolling: request with this frame's buffer (0: none)
+  int64_t trigger_ns = 0;         // global: next exposure start (0: none)
+  int64_t trigger_exposure_ns = 0;
+};
+
+class EmitterLockStage {
+ public:
+  // Throws std::invalid_argument when the lock cannot work with this config.
+  EmitterLockStage(const DaemonConfig& config, uint32_t exposure_us);
+
+  bool rolling_shutter() const { return config_.geometry.rolling_shutter; }
+  // Global shutter: the exposures to trigger before the first frame arrives.
+  std::vector<LockSteering> start_triggers(int64_t now_ns);
+  // Labels *frame (its dots detected) and plans the steering.
+  LockSteering on_frame(const SourceFrame& source_frame, DotFrame* frame);
+  // The camera restarted (its sequence starts again) or the exposure changed.
+  void restart(uint32_t exposure_us);
+  bool locked() const { return locked_; }
+  const PassiveLock& lock() const { return *lock_; }
+
+ private:
+  PassiveLockConfig config_;
+  std::unique_ptr<PassiveLock> lock_;
+  std::vector<double> rows_;
+  bool locked_ = false;
+};
+
+}  // namespace pt::fw
