@@ -103,23 +103,114 @@ void PassiveLock::update_tracks(const FrameCoverage& c, const std::vector<Emissi
   regroup();
 }
 
+const EmitterTrack* PassiveLock::slot_track(const EmitterInfo& e, std::size_t slot) const {
+  return e.track_ids[slot] >= 0 ? track(e.track_ids[slot]) : nullptr;
+}
+
+std::optional<EmitterInfo> PassiveLock::partial_train(const double phase[3],
+                                                      const int ids[3]) const {
+  const double g1 = wrap_forward(phase[1] - phase[0], cycle_ns_);
+  const double g2 = wrap_forward(phase[2] - phase[1], cycle_ns_);
+  const double tol = static_cast<double>(config_.train_spacing_tolerance_ns);
+  if (g1 + g2 > static_cast<double>(config_.train_max_span_ns) || std::min(g1, g2) < 2 * tol)
+    return std::nullopt;
+  EmitterInfo e;
+  if (std::abs(g1 - g2) <= tol) {  // three in a row: the fourth before or after them
+    const double spacing = 0.5 * (g1 + g2);
+    e.track_ids = {ids[0], ids[1], ids[2], -1};
+    e.slot_offset_ns = {0, g1, g1 + g2, g1 + g2 + spacing};
+    e.alt_missing_offset_ns = cycle_ns_ - spacing;
+  } else if (std::abs(g1 - 2 * g2) <= tol) {  // the second of four missing
+    e.track_ids = {ids[0], -1, ids[1], ids[2]};
+    e.slot_offset_ns = {0, g1 - g2, g1, g1 + g2};
+  } else if (std::abs(g2 - 2 * g1) <= tol) {  // the third of four missing
+    e.track_ids = {ids[0], ids[1], -1, ids[2]};
+    e.slot_offset_ns = {0, g1, 2 * g1, g1 + g2};
+  } else {
+    return std::nullopt;
+  }
+  e.id = *std::min_element(ids, ids + 3);
+  return e;
+}
+
+template <typename PhaseOf>
+bool PassiveLock::crowded_train(const EmitterInfo& e, const PhaseOf& phase_of) const {
+  // A train with an empty slot whose span holds a pulse that fits none of
+  // its slots was grouped from several phones' pulses: it dissolves.
+  std::size_t anchor = 0;
+  while (slot_track(e, anchor) == nullptr) ++anchor;
+  const double base = phase_of(*slot_track(e, anchor)) - e.slot_offset_ns[anchor];
+  double lo = 1e300, hi = -1e300;
+  for (std::size_t k = 0; k < e.track_ids.size(); ++k) {
+    if (e.track_ids[k] < 0) continue;
+    lo = std::min(lo, e.slot_offset_ns[k]);
+    hi = std::max(hi, e.slot_offset_ns[k]);
+  }
+  const double margin = 0.5 * (hi - lo);
+  const double tol = static_cast<double>(config_.train_spacing_tolerance_ns);
+  for (const EmitterTrack& t : tracks_) {
+    if (std::find(e.track_ids.begin(), e.track_ids.end(), t.id()) != e.track_ids.end()) continue;
+    const double p = phase_of(t);
+    if (wrap_forward(p - (base + lo - margin), cycle_ns_) > hi - lo + 2 * margin) continue;
+    bool fits = false;
+    for (std::size_t k = 0; k < e.track_ids.size(); ++k) {
+      if (e.track_ids[k] >= 0) continue;
+      fits |= wrap_distance(p, base + e.slot_offset_ns[k], cycle_ns_) <= tol;
+      fits |= e.alt_missing_offset_ns >= 0 &&
+              wrap_distance(p, base + e.alt_missing_offset_ns, cycle_ns_) <= tol;
+    }
+    if (!fits) return true;
+  }
+  return false;
+}
+
 void PassiveLock::regroup() {
-  // Groups once formed stay (their members keep their train positions); lost
-  // members leave them. Tracks in no group are sorted by phase of the cycle
-  // at a common time and searched for four evenly spaced pulses.
+  // Groups once formed stay (their members keep their train slots; a lost
+  // member leaves its slot empty, a group with one member left dissolves).
+  // Tracks in no group are sorted by phase of the cycle at a common time and
+  // searched: first for the empty slots of groups, then for four evenly
+  // spaced pulses, then for three that fit a train with one slot missing.
+  const double ref = last_md_ ? static_cast<double>(last_md_->sensor_timestamp_ns) : 0.0;
+  auto phase_of = [&](const EmitterTrack& t) {
+    return wrap_forward(t.predicted_ns(t.nearest_index(ref)) - ref, cycle_ns_);
+  };
   std::vector<EmitterInfo> out;
   std::vector<int> grouped;
   for (EmitterInfo e : emitters_) {
     if (e.track_ids.size() < 2) continue;
-    e.track_ids.erase(std::remove_if(e.track_ids.begin(), e.track_ids.end(),
-                                     [&](int id) { return track(id) == nullptr; }),
-                      e.track_ids.end());
-    if (e.track_ids.empty()) continue;
-    grouped.insert(grouped.end(), e.track_ids.begin(), e.track_ids.end());
-    e.period_ns = track(e.track_ids.front())->period_ns();
+    int alive = 0;
+    for (int& id : e.track_ids) {
+      if (id >= 0 && track(id) == nullptr) id = -1;
+      alive += id >= 0;
+    }
+    // A member that drifts off its slot is another phone's pulse: it leaves.
+    std::size_t anchor = 0;
+    while (anchor < e.track_ids.size() && slot_track(e, anchor) == nullptr) ++anchor;
+    for (std::size_t k = anchor + 1; alive >= 2 && k < e.track_ids.size(); ++k) {
+      const EmitterTrack* a = slot_track(e, anchor);
+      const EmitterTrack* t = slot_track(e, k);
+      if (!t) continue;
+      const double want = phase_of(*a) - e.slot_offset_ns[anchor] + e.slot_offset_ns[k];
+      const double slack = 3 * static_cast<double>(config_.train_spacing_tolerance_ns) +
+                           2 * (a->sigma_ns() + t->sigma_ns());
+      if (wrap_distance(phase_of(*t), want, cycle_ns_) > slack) {
+        e.track_ids[k] = -1;
+        --alive;
+      }
+    }
+    if (alive < 2) continue;
+    if (alive < static_cast<int>(e.track_ids.size()) && crowded_train(e, phase_of)) continue;
+    for (int id : e.track_ids) {
+      if (id >= 0) grouped.push_back(id);
+    }
+    for (std::size_t k = 0; k < e.track_ids.size(); ++k) {
+      if (const EmitterTrack* t = slot_track(e, k)) {
+        e.period_ns = t->period_ns();
+        break;
+      }
+    }
     out.push_back(e);
   }
-  const double ref = last_md_ ? static_cast<double>(last_md_->sensor_timestamp_ns) : 0.0;
   struct Item {
     int id;
     double phase;
@@ -128,14 +219,35 @@ void PassiveLock::regroup() {
   std::vector<Item> items;
   for (const EmitterTrack& t : tracks_) {
     if (std::find(grouped.begin(), grouped.end(), t.id()) != grouped.end()) continue;
-    items.push_back({t.id(), wrap_forward(t.predicted_ns(t.nearest_index(ref)) - ref, cycle_ns_),
-                     t.period_ns()});
+    items.push_back({t.id(), phase_of(t), t.period_ns()});
   }
   std::sort(items.begin(), items.end(),
             [](const Item& a, const Item& b) { return a.phase < b.phase; });
   const int n = static_cast<int>(items.size());
   std::vector<bool> used(n, false);
   const double tol = static_cast<double>(config_.train_spacing_tolerance_ns);
+  // Empty slots: the unused track at the slot's expected phase.
+  for (EmitterInfo& e : out) {
+    std::size_t anchor = 0;
+    while (slot_track(e, anchor) == nullptr) ++anchor;
+    const double anchor_phase = phase_of(*slot_track(e, anchor));
+    for (std::size_t k = 0; k < e.track_ids.size(); ++k) {
+      if (e.track_ids[k] >= 0) continue;
+      for (int i = 0; i < n; ++i) {
+        if (used[i]) continue;
+        const double want = anchor_phase - e.slot_offset_ns[anchor] + e.slot_offset_ns[k];
+        const double alt = anchor_phase - e.slot_offset_ns[anchor] + e.alt_missing_offset_ns;
+        const bool at_alt =
+            e.alt_missing_offset_ns >= 0 && wrap_distance(items[i].phase, alt, cycle_ns_) <= tol;
+        if (!at_alt && wrap_distance(items[i].phase, want, cycle_ns_) > tol) continue;
+        if (at_alt) e.slot_offset_ns[k] = e.alt_missing_offset_ns;
+        e.alt_missing_offset_ns = -1;
+        e.track_ids[k] = items[i].id;
+        used[i] = true;
+        break;
+      }
+    }
+  }
   for (int i = 0; n >= 4 && i < n; ++i) {
     double s[3];
     bool ok = true;
@@ -149,16 +261,47 @@ void PassiveLock::regroup() {
     if (std::abs(s[0] - mean) > tol || std::abs(s[1] - mean) > tol || std::abs(s[2] - mean) > tol)
       continue;
     EmitterInfo e;
+    double offset = 0;
     for (int m = 0; m < 4; ++m) {
       used[(i + m) % n] = true;
       e.track_ids.push_back(items[(i + m) % n].id);
+      e.slot_offset_ns.push_back(offset);
+      if (m < 3) offset += s[m];
     }
     e.id = *std::min_element(e.track_ids.begin(), e.track_ids.end());
     e.period_ns = items[i].period;
     out.push_back(e);
   }
+  // A partial train only where no other pulse is near: among several phones'
+  // pulses three fit some spacing by chance.
+  auto isolated = [&](int a, int c, double margin) {
+    const double from = items[a].phase - margin;
+    const double span = wrap_forward(items[c].phase - items[a].phase, cycle_ns_) + 2 * margin;
+    for (const EmitterTrack& t : tracks_) {
+      if (t.id() == items[a].id || t.id() == items[(a + 1) % n].id || t.id() == items[c].id)
+        continue;
+      if (wrap_forward(phase_of(t) - from, cycle_ns_) <= span) return false;
+    }
+    return true;
+  };
+  // Only once the whole cycle was looked at: before, the missing pulse may
+  // simply not have been seen yet, and other phones' pulses neither.
+  const bool swept = discovery_.covered_fraction() >= 0.98;
+  for (int i = 0; swept && n >= 3 && i < n; ++i) {
+    const int a = i, b = (i + 1) % n, c = (i + 2) % n;
+    if (used[a] || used[b] || used[c]) continue;
+    const double spacing = wrap_forward(items[c].phase - items[a].phase, cycle_ns_) / 2;
+    if (!isolated(a, c, 1.5 * spacing)) continue;
+    const double phase[3] = {items[a].phase, items[b].phase, items[c].phase};
+    const int ids[3] = {items[a].id, items[b].id, items[c].id};
+    std::optional<EmitterInfo> e = partial_train(phase, ids);
+    if (!e) continue;
+    used[a] = used[b] = used[c] = true;
+    e->period_ns = items[a].period;
+    out.push_back(*e);
+  }
   for (int i = 0; i < n; ++i) {
-    if (!used[i]) out.push_back({items[i].id, {items[i].id}, items[i].period});
+    if (!used[i]) out.push_back({items[i].id, {items[i].id}, {0}, -1, items[i].period});
   }
   std::sort(out.begin(), out.end(),
             [](const EmitterInfo& a, const EmitterInfo& b) { return a.id < b.id; });
@@ -167,15 +310,17 @@ void PassiveLock::regroup() {
 
 int64_t PassiveLock::emission_index(const EmitterInfo& e, int track_id, int64_t track_index) const {
   if (e.track_ids.size() == 1) return track_index;
-  const EmitterTrack* ref = track(e.track_ids.front());
+  const auto slot = static_cast<std::size_t>(
+      std::find(e.track_ids.begin(), e.track_ids.end(), track_id) - e.track_ids.begin());
+  std::size_t anchor = 0;
+  while (anchor < e.track_ids.size() && slot_track(e, anchor) == nullptr) ++anchor;
   const EmitterTrack* t = track(track_id);
-  if (!ref || !t) return -1;
-  const auto pos =
-      std::find(e.track_ids.begin(), e.track_ids.end(), track_id) - e.track_ids.begin();
-  const double when = t->predicted_ns(track_index);
-  const double offset = wrap_forward(when - ref->predicted_ns(ref->nearest_index(when)), cycle_ns_);
-  const int64_t cycle = ref->nearest_index(when - offset);
-  return cycle * static_cast<int64_t>(e.track_ids.size()) + pos;
+  if (slot >= e.track_ids.size() || anchor >= e.track_ids.size() || !t) return -1;
+  // The anchor's pulse of the same train numbers the train.
+  const double anchor_ns =
+      t->predicted_ns(track_index) - e.slot_offset_ns[slot] + e.slot_offset_ns[anchor];
+  const int64_t train = slot_track(e, anchor)->nearest_index(anchor_ns);
+  return train * static_cast<int64_t>(e.track_ids.size()) + static_cast<int64_t>(slot);
 }
 
 std::vector<int> PassiveLock::active_peers() const {
@@ -191,10 +336,11 @@ int PassiveLock::pick_track(const EmitterInfo& e) const {
   if (e.track_ids.size() == 1) return e.track_ids.front();
   // The pulse of the train farthest from every other emitter's pulses.
   const double ref = last_md_ ? static_cast<double>(last_md_->sensor_timestamp_ns) : 0.0;
-  int best = e.track_ids.front();
+  int best = -1;
   double best_clear = -1;
   for (int id : e.track_ids) {
-    const EmitterTrack* t = track(id);
+    const EmitterTrack* t = id >= 0 ? track(id) : nullptr;
+    if (!t) continue;
     const double at = t->predicted_ns(t->nearest_index(ref));
     double clear = cycle_ns_;
     for (const EmitterTrack& o : tracks_) {
@@ -371,7 +517,8 @@ LockOutput PassiveLock::on_frame(const FrameMetadata& md, const std::vector<doub
     double best = 1e300;
     for (const EmitterInfo& e : emitters_) {
       for (int id : e.track_ids) {
-        const EmitterTrack* t = track(id);
+        const EmitterTrack* t = id >= 0 ? track(id) : nullptr;
+        if (!t) continue;
         const int64_t k = t->nearest_index(mid);
         const double at = t->predicted_ns(k);
         const double slack = 2 * t->sigma_ns();

@@ -7,8 +7,9 @@
 //   2. discovers pulses nobody tracks yet (emitter_discovery.h) and follows
 //      each with an EmitterTrack (phase, period, drift),
 //   3. groups tracks into emitters: four pulses evenly spaced within
-//      train_max_span_ns are one phone's four-phase train, any other pulse is
-//      a phone of its own,
+//      train_max_span_ns are one phone's four-phase train (three with one
+//      missing too, once the cycle was swept), any other pulse is a phone of
+//      its own,
 //   4. plans a later frame: which peer it should catch (peers interleaved
 //      round-robin) and the control that puts that peer's pulse in the
 //      exposure: the frame duration to request with this frame's buffer
@@ -60,10 +61,19 @@ struct PassiveLockConfig {
 // Empty when the configuration can work, else what is wrong.
 std::string validate_lock_config(const PassiveLockConfig& config);
 
+// One emitter: a phase-per-cycle phone (one slot) or a four-pulse train (four
+// slots). A train found with one pulse missing (three pulses at multiples of
+// one spacing) is grouped at once; its missing slot waits for a track at the
+// expected offset (either end of the train when the three are consecutive).
 struct EmitterInfo {
   int id = 0;                  // emitter track id (stable while tracked)
-  std::vector<int> track_ids;  // its pulses in train order (one for a phase-per-cycle emitter)
-  double period_ns = 0;        // cycle period on the module clock
+  std::vector<int> track_ids;  // tracks by train slot in emission order; -1: slot not followed yet
+  // Each slot's pulse after slot 0's in the same train, ns, in [0, cycle): a
+  // slot emitted just before slot 0 sits at cycle - spacing, so emission
+  // indices (4 x train + slot) count up in time.
+  std::vector<double> slot_offset_ns;
+  double alt_missing_offset_ns = -1;  // the missing slot's other possible offset (-1: none)
+  double period_ns = 0;               // cycle period on the module clock
 };
 
 // The label a later wire change carries to the SDK for one frame.
@@ -124,6 +134,12 @@ class PassiveLock {
   };
   void update_tracks(const FrameCoverage& coverage, const std::vector<EmissionBand>& bands);
   void regroup();
+  // Three ungrouped pulses (phases sorted, within one span) that fit a train
+  // with one slot missing: the emitter, else nothing.
+  std::optional<EmitterInfo> partial_train(const double phase[3], const int ids[3]) const;
+  const EmitterTrack* slot_track(const EmitterInfo& e, std::size_t slot) const;
+  template <typename PhaseOf>
+  bool crowded_train(const EmitterInfo& e, const PhaseOf& phase_of) const;
   int64_t emission_index(const EmitterInfo& e, int track_id, int64_t track_index) const;
   std::vector<int> active_peers() const;
   int pick_track(const EmitterInfo& e) const;

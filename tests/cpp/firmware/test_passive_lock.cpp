@@ -3,7 +3,10 @@
 // reacquisition after the emitter goes away, drift over minutes.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <stdexcept>
+#include <vector>
 
 #include "lock_simulation.h"
 
@@ -40,11 +43,42 @@ TEST(PassiveLock, LocksFromRandomStartPhases) {
         within_30 += at > 0 && at <= 30;
       }
       // Known short: the IMX296 sweep misses a pulse of a four-phase train now
-      // and then, and the lock then chases three "emitters" (docs/emitter-lock.md).
+      // and then; the three found are grouped once the sweep is done, but
+      // refining that train takes longer than 30 frames in ~half the seeds
+      // (docs/emitter-lock.md).
       if (cam == CameraKind::kImx296 && order == EmissionOrder::kFourPhaseTrain) continue;
       EXPECT_GE(within_30, 11) << sim::camera_name(cam) << ", " << sim::order_name(order);
     }
   }
+}
+
+TEST(PassiveLock, GroupsATrainWhoseSweepMissedAPulse) {
+  // IMX296, one phone with four-pulse trains: the sweep's windows miss a
+  // pulse of the train now and then; the three found are one emitter all the
+  // same, and its emission indices count up by one per pulse.
+  int one_emitter = 0, counting = 0;
+  for (uint32_t seed = 1; seed <= 20; ++seed) {
+    auto s = sim::standard_scenario(CameraKind::kImx296, EmissionOrder::kFourPhaseTrain, 1, seed);
+    sim::LockSimulation loop(s);
+    std::vector<sim::FrameRecord> frames;
+    for (int n = 0; n < 150; ++n) frames.push_back(loop.step());
+    one_emitter += loop.lock().emitters().size() == 1;
+    // Label index minus true index stays constant over the last locked frames.
+    std::vector<int64_t> offsets;
+    for (std::size_t i = 100; i < frames.size(); ++i) {
+      const auto& f = frames[i];
+      if (!f.locked) continue;
+      for (const sim::SimDot& d : f.dots) {
+        if (std::abs(d.row_px - 180) > 400) continue;
+        offsets.push_back(f.output.frame.emission_index - d.emission_index);
+        break;
+      }
+    }
+    counting += !offsets.empty() && std::all_of(offsets.begin(), offsets.end(),
+                                                [&](int64_t o) { return o == offsets[0]; });
+  }
+  EXPECT_GE(one_emitter, 12) << one_emitter;
+  EXPECT_GE(counting, 10) << counting;
 }
 
 TEST(PassiveLock, NeverAsksForAFrameBelowTheModeMinimum) {
