@@ -311,7 +311,10 @@ Daemon::~Daemon() = default;
 
 void Daemon::start_emitter_lock(TriggerSink* injected) {
   try {
-    emitter_lock_ = std::make_unique<EmitterLockStage>(cfg_, settings_.exposure_us);
+    DaemonConfig c = cfg_;  // the stream's rows are the source's
+    c.camera.width = source_->camera().width();
+    c.camera.height = source_->camera().height();
+    emitter_lock_ = std::make_unique<EmitterLockStage>(c, settings_.exposure_us);
   } catch (const std::invalid_argument& e) {
     throw StartError(2, std::string("lock: ") + e.what());
   }

@@ -36,7 +36,8 @@ enum class WireFraming { kDatagram, kStream, kHid };
 // per frame ("point" is null when the dot was not lifted), and
 // {"type":"status", ...} for Status.
 std::unique_ptr<FrameEncoder> make_jsonl_encoder();
-// Wire protocol v1 via pt_wire; hid_report_bytes (64 or 1024) applies to kHid.
+// Wire protocol via pt_wire (version 2 for a labelled dot frame, else 1); hid_report_bytes (64 or
+// 1024) applies to kHid.
 std::unique_ptr<FrameEncoder> make_wire_encoder(WireFraming framing, std::size_t hid_report_bytes);
 
 // The JSON object of one frame (used by the jsonl encoder; exposed for tests).

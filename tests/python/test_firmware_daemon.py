@@ -350,6 +350,47 @@ def test_refused_host_messages_are_logged_at_a_bounded_rate(daemon, folder, tmp_
     assert 500 < held <= 5990
 
 
+def test_free_running_lock_labels_capture_folder_frames(daemon, folder, tmp_path):
+    # A capture folder cannot be steered: every frame still carries the lock's
+    # label (sweeping: emitter 0), on the jsonl link and on the wire (version 2).
+    cfg = tmp_path / "lock.json"
+    cfg.write_text(json.dumps({"lock": {"emitters": "free-running"}}))
+    out = tmp_path / "dots.jsonl"
+    r = run(
+        daemon,
+        "--source",
+        f"file:{folder}",
+        "--link",
+        f"jsonl:{out}",
+        "--once",
+        "--config",
+        str(cfg),
+    )
+    assert r.returncode == 0, r.stderr
+    assert "labels only" in r.stderr
+    frames = [j for j in read_jsonl(out) if j["type"] == "dot_frame"]
+    assert len(frames) == 3
+    for f in frames:
+        assert f["lock"]["emitter"] == 0 and not f["lock"]["caught"]
+        rows = [b["first_row"] for b in f["lock"]["bands"]]
+        assert rows == sorted(rows)
+    bad = tmp_path / "bad.json"
+    bad.write_text(
+        json.dumps({"slot_clock": {"mode": "phase_lock"}, "lock": {"emitters": "free-running"}})
+    )
+    r = run(
+        daemon,
+        "--source",
+        f"file:{folder}",
+        "--link",
+        f"jsonl:{out}",
+        "--once",
+        "--config",
+        str(bad),
+    )
+    assert r.returncode == 2 and "slot_clock.mode" in r.stderr
+
+
 def test_config_table_is_the_readme_table_and_the_shipped_json_has_every_key(daemon):
     r = run(daemon, "--print-config-table")
     assert r.returncode == 0, r.stderr

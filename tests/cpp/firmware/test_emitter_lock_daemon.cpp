@@ -180,6 +180,7 @@ DaemonConfig lock_config(const sim::CameraTimingParams& cam) {
   c.lock.max_frame_us = 200000;
   c.plane = Plane{};  // z = 1 m ahead: lifted dots, every frame is sent
   c.status_period_ms = 0;
+  c.link.queue_messages = 1024;  // a whole run: a slow link thread drops nothing
   return c;
 }
 
