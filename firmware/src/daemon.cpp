@@ -424,7 +424,7 @@ void Daemon::apply(HostChanges ch) {
   if (ch.schedule) {
     phase_lock_->set_schedule(*ch.schedule);
 #ifdef PT_HAVE_GPIOD
-    if (trigger_) trigger_->set_schedule(*ch.schedule);
+    if (trigger_ && !emitter_lock_) trigger_->set_schedule(*ch.schedule);  // free-running: no slots
 #endif
     PT_INFO("slot schedule: slot " << ch.schedule->capture_slot << " of " << ch.schedule->slot_count
                                    << ", " << ch.schedule->slot_duration_ns << " ns");

@@ -10,8 +10,9 @@
 // released. No schedule: no pulses. Opening a missing chip or a busy line
 // throws std::runtime_error.
 // Free-running emitters (passive_lock.h): fire_at() queues single exposures
-// the lock planned instead; a pulse whose start has passed when its turn
-// comes is skipped (late_pulses()), never sent late.
+// the lock planned instead; a pulse whose start has passed (or is less than
+// 50 us away) when its turn comes is skipped (late_pulses()), never sent
+// late. While queued pulses wait, the slot schedule sends none.
 #pragma once
 
 #include <atomic>

@@ -100,6 +100,39 @@ TEST(GpioTrigger, XtrIdlesHighAndPulsesLowForTheExposure) {
     EXPECT_GE(edges[i + 1].first - t, exposure_ns - kTriggerExtraExposureNs);
   }
 }
+
+TEST(GpioTrigger, QueuedExposuresPulseOnTimeAndLateOnesAreSkipped) {
+  // Free-running emitters: the lock queues single exposures; each pulse falls
+  // at or after its start and lasts its own exposure; one already past when
+  // its turn comes is never sent.
+  std::mutex m;
+  std::vector<std::pair<int64_t, int>> edges;
+  GpioTrigger trigger(
+      [&](int level) {
+        std::lock_guard<std::mutex> lock(m);
+        edges.emplace_back(monotonic_now_ns(), level);
+        return 0;
+      },
+      1'000'000);
+  const int64_t t0 = monotonic_now_ns();
+  trigger.fire_at(t0 - 1'000'000, 500'000);  // already past
+  trigger.fire_at(t0 + 20'000'000, 1'500'000);
+  trigger.fire_at(t0 + 45'000'000, 700'000);
+  while (trigger.pulses() < 2) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  EXPECT_EQ(trigger.late_pulses(), 1u);
+  std::lock_guard<std::mutex> lock(m);
+  ASSERT_EQ(edges.size(), 5u);  // idle, then two low-high pairs
+  const int64_t starts[] = {t0 + 20'000'000, t0 + 45'000'000};
+  const int64_t widths[] = {1'500'000, 700'000};
+  for (int p = 0; p < 2; ++p) {
+    const auto& fall = edges[1 + 2 * p];
+    const auto& rise = edges[2 + 2 * p];
+    EXPECT_EQ(fall.second, kTriggerExposeLevel);
+    EXPECT_EQ(rise.second, kTriggerIdleLevel);
+    EXPECT_GE(fall.first, starts[p]);
+    EXPECT_GE(rise.first - starts[p], widths[p] - kTriggerExtraExposureNs);
+  }
+}
 #endif
 
 }  // namespace
