@@ -9,7 +9,8 @@ conveniences around it:
   px, ``frame.points`` (N, 3) metres (module IR camera frame), ``frame.intensity`` (N,)
   DN, ``frame.area`` (N,) px, ``frame.quality`` (N,) ``DotQuality`` bits.
 - ``frame.lock``: the passive lock's ``LockLabel`` of a frame of free-running emitters
-  (emitter track, emission index, caught, locked, ``bands``; wire version 2), else None;
+  (emitter track, emission index, caught, locked, ``bands``; wire version 2), else None
+  (reading it gives a copy: assign a whole ``LockLabel`` to change it);
   ``frame.dot_bands`` (N,) index into ``frame.lock.bands`` of each dot's band (-1: none).
 - ``to_dict`` / ``from_dict``: a message payload as plain values (the test vectors' form).
 - ``frame_host_time``: a dot frame's exposure start in host time, with its error bound.
