@@ -74,21 +74,23 @@ std::vector<std::array<int, 4>> find_squares(const Eigen::Matrix3Xd& P,
               m = cand;
             }
           }
-        if (m < 0) continue;
+        if ((m < 0) != opt.missing_corner) continue;
+        // The fourth corner's point: the dot, or the parallelogram's where it is missing.
+        const Eigen::Vector3d pm = m >= 0 ? Eigen::Vector3d(P.col(m)) : pred;
         // Quad i, j, m, l; opposite sides (i-j vs l-m, i-l vs j-m).
-        const double s_jm = (P.col(m) - P.col(j)).norm(), s_lm = (P.col(m) - P.col(l)).norm();
+        const double s_jm = (pm - P.col(j)).norm(), s_lm = (pm - P.col(l)).norm();
         if (std::max(nu, s_lm) > opt.max_opposite_ratio * std::min(nu, s_lm)) continue;
         if (std::max(nv, s_jm) > opt.max_opposite_ratio * std::min(nv, s_jm)) continue;
-        const double d1 = (P.col(m) - pi).norm(), d2 = (P.col(l) - P.col(j)).norm();
+        const double d1 = (pm - pi).norm(), d2 = (P.col(l) - P.col(j)).norm();
         const double smax = std::max({nu, nv, s_jm, s_lm});
         if (std::min(d1, d2) <= 1.05 * smax) continue;
         const Eigen::Vector3d nrm = u.cross(v).normalized();
-        if (std::abs(nrm.dot(P.col(m) - pi)) > opt.planarity_tolerance * side) continue;
+        if (std::abs(nrm.dot(pm - pi)) > opt.planarity_tolerance * side) continue;
         // No dot at the centre.
-        const Eigen::Vector3d centre = 0.25 * (pi + P.col(j) + P.col(m) + P.col(l));
+        const Eigen::Vector3d centre = 0.25 * (pi + P.col(j) + pm + P.col(l));
         bool centre_dot = false;
         for (int q : {i, j, l, m})
-          for (int e = 0; e < k && !centre_dot; ++e)
+          for (int e = 0; e < k && !centre_dot && q >= 0; ++e)
             centre_dot = (P.col(nbr(q, e)) - centre).norm() < centre_tolerance * side;
         if (centre_dot) continue;
 

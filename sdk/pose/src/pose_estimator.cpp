@@ -136,6 +136,7 @@ void PoseEstimator::take(const RefineResult& r, const std::string& what, PoseEst
   est.inliers = r.inliers;
   est.rms = r.rms;
   est.cost = r.cost;
+  est.inlier_cost = r.inlier_cost;
   est.matches = r.match;
   const int floor_needed =
       std::max(opt_.min_inliers, static_cast<int>(std::ceil(opt_.min_inlier_fraction * n)));
@@ -145,6 +146,9 @@ void PoseEstimator::take(const RefineResult& r, const std::string& what, PoseEst
   else if (r.rms > (search_index_ ? opt_.lattice_max_rms : opt_.max_rms) * index_.pitch())
     est.reason =
         what + " fits its dots poorly (rms " + std::to_string(r.rms / index_.pitch()) + " pitch)";
+  else if (r.inlier_cost > opt_.max_inlier_cost)
+    est.reason = what + " fits its dots poorly (" + std::to_string(r.inlier_cost) +
+                 " sigma^2 per matched dot)";
   else
     est.ok = true;
 }
@@ -171,13 +175,21 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& measured, bool thor
   const std::vector<std::array<int, 4>> quads = candidate_squares(P, squares_options());
   std::vector<RefineResult> full;
   if (!quads.empty()) full = search(P, quads, opt_.fast, est, poll);
-  if (!settled(full) && thorough_if_unsettled && !quads.empty())
-    merge(full, search(P, quads, opt_.thorough, est, poll));
+  const bool more_passes = !settled(full) && thorough_if_unsettled;
+  if (more_passes && !quads.empty()) merge(full, search(P, quads, opt_.thorough, est, poll));
   // Rescue: a frame still unexplained (often a lattice with holes from dim dots, or a
   // steep view) also gets the squares the wider tests of rescue_squares accept.
   std::size_t rescued = 0;
   if (!settled(full) && thorough_if_unsettled && opt_.rescue.max_squares > 0 && !poll.stopped()) {
-    std::vector<std::array<int, 4>> wide = candidate_squares(P, opt_.rescue_squares);
+    // The wider tests' squares and the corners with a missing fourth dot, in turn.
+    std::vector<std::array<int, 4>> wide;
+    {
+      const auto squares = candidate_squares(P, opt_.rescue_squares);
+      const auto corners = candidate_squares(P, opt_.rescue_corners);
+      for (std::size_t i = 0; i < std::max(squares.size(), corners.size()); ++i)
+        for (const auto* list : {&squares, &corners})
+          if (i < list->size()) wide.push_back((*list)[i]);
+    }
     auto key = [](std::array<int, 4> q) {
       std::sort(q.begin(), q.end());
       return q;
@@ -212,6 +224,9 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& measured, bool thor
     watch.stamp(est);
     return est;
   }
+  // Each pass swept its own best's relabellings; the best of the merged passes gets
+  // its sweep too (its twin or a lattice shift may fit better than all of them).
+  if (more_passes && opt_.relabel_radius > 0) relabel_sweep(P, full);
   if (search_index_) {
     phase_sweep(P, full);
     report_phases(P, full[0], est, true, true);
@@ -233,7 +248,14 @@ void PoseEstimator::take_best(const std::vector<RefineResult>& full, const std::
   est.runner_up_cost = ru.cost;
   est.runner_up_inliers = ru.inliers;
   est.runner_up_matches = ru.match;
-  est.ambiguity = ru.cost > 0.0 ? std::min(1.0, full[0].cost / ru.cost) : 1.0;
+  const double excess = static_cast<double>(full[0].match.size()) * (ru.cost - full[0].cost);
+  est.ambiguity = std::exp(-std::max(0.0, excess) / opt_.ambiguity_scale);
+  if (est.ok && est.ambiguity >= opt_.max_ambiguity) {
+    est.ok = false;
+    est.ambiguous = true;
+    est.reason = what + " is ambiguous: the runner-up fits within " + std::to_string(excess) +
+                 " sigma^2 (ambiguity " + std::to_string(est.ambiguity) + ")";
+  }
 }
 
 PoseEstimate PoseEstimator::relabellings_of(const Eigen::Matrix3Xd& measured,
@@ -471,7 +493,7 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
     std::array<Eigen::Vector3d, 4> y, x;
     for (int i = 0; i < 4; ++i) {
       y[i] = sindex.ray(squares[s][(i + o) & 3]);
-      x[i] = P.col(quad[i]);
+      x[i] = corner_point(P, quad, i);
     }
     P4PResult r;
     ++est.hypotheses;
@@ -487,8 +509,8 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
     ++tried;
     ++est.squares_tried;
     pool.clear();
-    const Eigen::Vector3d c =
-        0.25 * (P.col(quad[0]) + P.col(quad[1]) + P.col(quad[2]) + P.col(quad[3]));
+    const Eigen::Vector3d c = 0.25 * (corner_point(P, quad, 0) + corner_point(P, quad, 1) +
+                                      corner_point(P, quad, 2) + corner_point(P, quad, 3));
     for (int i = 0; i < n; ++i) byd[i] = {(P.col(i) - c).squaredNorm(), i};
     std::sort(byd.begin(), byd.end());
     for (int i = 0; i < n; ++i) order[i] = byd[i].second;
@@ -577,9 +599,11 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
   const RefineOptions& ro = opt_.refine;
   int matched = 0;
   for (const int id : b.match) matched += id >= 0;
-  // A relabelling may lose a few dots (outliers b matched) but not push the patch off
-  // the lattice: then it is not an alternative explanation of the same dots.
-  const int keep = matched - std::max(2, matched / 20);
+  // A relabelling may lose some dots (outliers b matched, or b's wrong matches past the
+  // pattern's edge when b is the shifted one) but not push the patch off the lattice:
+  // then it is not an alternative explanation of the same dots. Lost dots count in
+  // the screened cost.
+  const int keep = matched - std::max(2, matched / 5);
   const double clip_half = 0.5 * ro.cost_clip * ro.cost_clip;
   // Labels of b's matches after the twin (tw) and a lattice shift (dc, dr); false
   // once more dots fall off the lattice than `keep` allows.
@@ -631,6 +655,21 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
     const Rigid T = lm_refine(index_, P, relabel, cands[j].T, ro.iterations, ro);
     RefineResult f = refine_pose(index_, P, T, ro);
     if (f.ok) add_distinct(full, std::move(f));
+  }
+  // The roll twin always competes, of b and of the sweep's new best (a relabelling
+  // that combines the twin and a shift can beat b and still be the truth's twin):
+  // on a small patch the twin's relabelling loses more dots than the screen keeps,
+  // and it is the alternative a single frame most often fails.
+  if (index_.has_twin()) {
+    sort_by_cost(full);
+    const RefineResult top = full[0];
+    for (const RefineResult* r : {&b, &top}) {
+      if (r == &top && same_pose(top.T_projector_viewer, b.T_projector_viewer,
+                                 opt_.distinct_position, opt_.distinct_angle))
+        break;
+      RefineResult tw = refine_twin(index_, P, *r, ro);
+      if (tw.ok) add_distinct(full, std::move(tw));
+    }
   }
   sort_by_cost(full);
 }

@@ -163,20 +163,23 @@ RefineResult refine_pose(const PatternIndex& index, const Eigen::Matrix3Xd& poin
   }
   r.inliers = match_points(index, points, r.T_projector_viewer, opt.match_tolerance, r.match);
   const double clip2 = opt.cost_clip * opt.cost_clip;
-  double cost = 0.0, sq = 0.0;
+  double cost = 0.0, sq = 0.0, matched_cost = 0.0;
   const int n = static_cast<int>(points.cols());
   for (int i = 0; i < n; ++i) {
     if (r.match[i] < 0) {
       cost += clip2;
       continue;
     }
-    cost +=
+    const double c =
         std::min(clip2, whitened_sq(index, points.col(i), r.match[i], r.T_projector_viewer, opt));
+    cost += c;
+    matched_cost += c;
     const Eigen::Vector3d b =
         (r.T_projector_viewer.R * points.col(i) + r.T_projector_viewer.t).normalized();
     sq += (index.tangent(r.match[i]) * b).squaredNorm();
   }
   r.cost = n > 0 ? cost / n : 0.0;
+  r.inlier_cost = r.inliers > 0 ? matched_cost / r.inliers : 0.0;
   r.rms = r.inliers > 0 ? std::sqrt(sq / r.inliers) : 0.0;
   r.ok = r.inliers >= 4;
   return r;

@@ -14,6 +14,10 @@ Eigen::Vector3d so3_log(const Eigen::Matrix3d& R) {
   return aa.angle() * aa.axis();
 }
 
+// A search result the tracker may take: ok, or ambiguous (the pose passed every
+// test but one frame could not tell it from its runner-up; the track can).
+bool usable(const PoseEstimate& f) { return f.ok || f.ambiguous; }
+
 }  // namespace
 
 Tracker::Tracker(const PatternModel& model, TrackerOptions options, EstimatorOptions estimator)
@@ -36,6 +40,10 @@ bool Tracker::accept(PoseEstimate& e, double timestamp) {
   e.raw_T_viewer_projector = meas;
   const double dt = timestamp - last_time_;
   const bool restart = !have_ || !turns_plausibly(meas, predict(dt), dt);
+  if (restart) identity_open_ = e.ambiguous;
+  e.ok = true;
+  e.ambiguous = false;
+  e.reason.clear();
   if (restart) {
     pose_ = meas;
     v_.setZero();
@@ -59,7 +67,10 @@ bool Tracker::accept(PoseEstimate& e, double timestamp) {
 
 void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double timestamp,
                          double dt, bool fresh) {
-  if (!opt_.resolve_twin || !est_.index().has_twin()) return;
+  if (!opt_.resolve_twin || !est_.index().has_twin()) {
+    identity_open_ = false;  // no twin weighed: the track takes the search's word
+    return;
+  }
   if (fresh) {  // a new identity (the filter restarted): start weighing afresh
     evidence_ = 0.0;
     twin_quiet_until_ = -1e300;
@@ -72,6 +83,7 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
   if (!a.ok || a.inliers < opt_.min_track_fraction * e.inliers) {
     evidence_ = 0.0;
     twin_quiet_until_ = timestamp + opt_.twin_recheck;
+    identity_open_ = false;  // the twin does not explain the frame
     return;
   }
   // One frame's say is bounded: a frame that fits neither well (a partial or doubled
@@ -93,6 +105,18 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
     // again from zero would let one noisy frame that favours the twin flip the track.
     twin_quiet_until_ = timestamp + opt_.twin_recheck;
   }
+  // The identity is known once the evidence against the twin is as clear as an
+  // unambiguous single frame's (the estimator's ambiguity_scale and max_ambiguity).
+  const EstimatorOptions& eo = est_.options();
+  if (std::exp(-std::max(0.0, evidence_) / eo.ambiguity_scale) < eo.max_ambiguity)
+    identity_open_ = false;
+}
+
+void Tracker::report_identity(PoseEstimate& e) const {
+  if (!identity_open_ || !e.ok) return;
+  e.ok = false;
+  e.ambiguous = true;
+  e.reason = "ambiguous: the roll twin explains the frames as well so far";
 }
 
 void Tracker::resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, bool fresh,
@@ -238,7 +262,7 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
         // enough. A poor fit may be anything, so it gets the full search.
         PoseEstimate f =
             poor_fit ? est_.estimate(points) : est_.relabellings_of(points, e.T_viewer_projector);
-        if (f.ok && beats_track(f)) return take(std::move(f), false);
+        if (usable(f) && beats_track(f)) return take(std::move(f), false);
       }
       e.source = "track";
       return take(std::move(e), true);
@@ -251,12 +275,12 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
     const bool weak = e.ok && passes_gate(e.T_viewer_projector, pred, dt);
     PoseEstimate f = est_.estimate(points, !weak);
     last_search_ = timestamp;
-    const bool chosen = f.ok && choose_against_prior(f, pred, dt, n);
+    const bool chosen = usable(f) && choose_against_prior(f, pred, dt, n);
     if (weak && !(chosen && beats_track(f))) {
       e.source = "track";
       return take(std::move(e), true);
     }
-    if (!f.ok) return f;
+    if (!usable(f)) return f;
     if (!chosen) {
       PoseEstimate none;
       none.matches.assign(n, -1);
@@ -273,10 +297,11 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
   }
   PoseEstimate f = est_.estimate(points);
   last_search_ = timestamp;
-  if (f.ok) {
+  if (usable(f)) {
     const bool fresh = accept(f, timestamp);
     weigh_twin(points, f, timestamp, 0.0, fresh);
     resolve_phase(points, f, true, false, f.T_viewer_projector, timing);
+    report_identity(f);
   }
   return f;
 }

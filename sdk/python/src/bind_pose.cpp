@@ -220,13 +220,22 @@ void bind_pose(py::module_& m) {
       .def_readonly("inliers", &PoseEstimate::inliers, "dots matched to model dots")
       .def_readonly("rms", &PoseEstimate::rms, "inlier ray-angle RMS, radians")
       .def_readonly("cost", &PoseEstimate::cost,
-                    "refined cost over all dots, pitch^2 (lower is better)")
-      .def_readonly(
-          "ambiguity", &PoseEstimate::ambiguity,
-          "runner-up score / best score (score = 1 / cost), 0..1. Near 1 the roll twin or a "
-          "lattice shift fits as well: let the Tracker decide. Measured on the "
-          "independent bench (docs/robustness.md): of ok frames below 0.5, 0 of 97 "
-          "wrong (tuning seed) and 3 of 157 (1.9 %) wrong (reporting seed).")
+                    "refined cost, mean whitened sigma^2 over all dots (lower is better)")
+      .def_readonly("ambiguity", &PoseEstimate::ambiguity,
+                    "How well the runner-up (most often the near-180-degree roll twin or a lattice "
+                    "shift) explains the frame, 0..1: exp(-D / ambiguity_scale) with D its excess "
+                    "whitened cost summed over the dots (sigma^2); 1 a tie, 0 no runner-up. An "
+                    "estimate with ambiguity >= max_ambiguity (default 0.5) is not ok and has "
+                    "ambiguous = True. Calibrated on the independent bench's tuning seeds "
+                    "(docs/robustness.md): of ok estimates (ambiguity < 0.5), at most 0.5 % are "
+                    "wrong (off by more than 10 cm or 5 deg) on scenes of that distribution.")
+      .def_readonly("ambiguous", &PoseEstimate::ambiguous,
+                    "True when the pose passed every test but ambiguity: ok is False, the "
+                    "pose (and runner_up_R/t) is the best guess; a Tracker resolves it "
+                    "over frames.")
+      .def_readonly("inlier_cost", &PoseEstimate::inlier_cost,
+                    "mean whitened cost per matched dot, sigma^2 (about 2 for a right pose; "
+                    "above max_inlier_cost the pose is not ok)")
       .def_property_readonly(
           "matches",
           [](const PoseEstimate& e) {

@@ -13,6 +13,10 @@
 // outwards until max_candidates are found; candidates are ordered by the
 // distance of their centre from the cloud's (the greedy-from-the-centre order)
 // and contain no duplicates.
+// With missing_corner, the candidates are instead the corners whose fourth dot is
+// missing (a hole: a dim dot dropped out, or the edge of the patch): the quad
+// holds -1 in place of the fourth corner (index 2, opposite the first), which a
+// caller completes as the parallelogram of the other three (corner_point()).
 #pragma once
 
 #include <Eigen/Core>
@@ -33,7 +37,16 @@ struct CandidateSquareOptions {
   int mixed_neighbours = 18;             // ... among this many neighbours,
   double mixed_centre_tolerance = 0.18;  // ... rejecting a dot this near the centre
   std::size_t max_candidates = 64;
+  bool missing_corner = false;  // only squares with their fourth corner missing (above)
 };
+
+// Corner k of a candidate: the point, or for a missing fourth corner (quad[2] = -1)
+// the parallelogram of the other three, c1 + c3 - c0 (a lattice is locally affine).
+inline Eigen::Vector3d corner_point(const Eigen::Matrix3Xd& points, const std::array<int, 4>& quad,
+                                    int k) {
+  if (quad[k] >= 0) return points.col(quad[k]);
+  return points.col(quad[1]) + points.col(quad[3]) - points.col(quad[0]);
+}
 
 // points: 3 x N. Returns corner index quadruples.
 std::vector<std::array<int, 4>> candidate_squares(const Eigen::Matrix3Xd& points,

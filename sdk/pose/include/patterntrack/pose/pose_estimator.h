@@ -20,8 +20,8 @@
 // alternatives, and a thorough pass also expands the best (class, ordering)
 // pairs to every member. A fast pass (one square, few refinements) settles most
 // frames; the thorough pass runs only when it does not (SearchEffort), and a
-// rescue pass over the squares that wider tests accept when that leaves the
-// frame unexplained.
+// rescue pass over the squares that wider tests accept, and the corners of three
+// dots whose fourth is missing, when that leaves the frame unexplained.
 // Emission phases: a model of several phases (the whole lattice, "all") is
 // searched through one of its phases (its default phase: squares of any phase
 // are that phase's squares moved by some rows), each quick result is then
@@ -33,14 +33,19 @@
 // the minigrid gaps rule out shifts that carry a mix or the whole lattice
 // across them. When several remain, the one showing the model's default phase
 // is returned (a fixed convention; a tracker resolves the rest over time).
-// Ambiguity is score(runner-up) / score(best) with score = 1 / refined cost,
-// in [0, 1]; near 1 means one frame cannot tell them apart (the near-180-degree
-// roll twin or a minigrid shift) and the runner-up is returned for a tracker.
-// Measured meaning (independent robustness bench, docs/robustness.md): of ok
-// estimates with ambiguity < 0.5, 0 of 97 were wrong (off by more than 10 cm or
-// 5 deg) on tuning seed 0 and 3 of 157 (1.9 %) on reporting seed 1000; the
-// target of at most 0.5 % is not met yet. Above 0.5, one frame's answer may be
-// the twin or a shift: let the tracker decide.
+// Ambiguity says how well one frame tells the answer from its runner-up (most often
+// the near-180-degree roll twin or a minigrid shift, which the sweep refines):
+// exp(-D / ambiguity_scale) with D = N (cost(runner-up) - cost(best)), the
+// runner-up's excess whitened cost summed over the frame's N dots (sigma^2), in
+// [0, 1]; 1 is a tie, 0 no runner-up. With Gaussian noise exp(-D / 2) would be the
+// likelihood ratio; the scale is wider as real noise exceeds the model.
+// An estimate with ambiguity >= max_ambiguity is not ok (ambiguous = true, the
+// pose and the runner-up still filled in): one frame cannot tell, a tracker can.
+// A pose must also fit the dots it matches: at most max_inlier_cost sigma^2 per
+// matched dot (about 2 for the truth; a wrong pose that lands half the dots within
+// the match radius by chance costs 8-14).
+// Measured meaning (independent robustness bench, docs/robustness.md): see there
+// for the share of ok estimates that are wrong on the tuning and reporting seeds.
 #pragma once
 
 #include <Eigen/Core>
@@ -91,6 +96,13 @@ inline CandidateSquareOptions wide_square_options() {
   return o;
 }
 
+// Corners of three dots whose fourth is missing (candidate_squares.h), the plain tests.
+inline CandidateSquareOptions missing_corner_options() {
+  CandidateSquareOptions o;
+  o.missing_corner = true;
+  return o;
+}
+
 struct EstimatorOptions {
   int min_points = 5;  // fewer dots: ok = false without searching
   // More points: ok = false without searching ("too many points"). Bounds the work of
@@ -100,6 +112,9 @@ struct EstimatorOptions {
   int min_inliers = 5;               // a pose must explain at least this many dots
   double min_inlier_fraction = 0.5;  // ... and this share of all dots
   double max_rms = 0.22;             // pitch units: inlier RMS of an accepted pose
+  double max_inlier_cost = 5.0;      // sigma^2 per matched dot of an accepted pose
+  double max_ambiguity = 0.5;        // an estimate this ambiguous or more is not ok
+  double ambiguity_scale = 4.0;      // sigma^2 summed: ambiguity = exp(-D / scale), above
   double coarse_fraction = 0.2;      // share of dots a coarse hypothesis must explain
   double coarse_tolerance = 0.35;    // pitch units, coarse scoring
   double max_fourth_angle = 0.35;    // pitch units, P4P fourth-corner gate
@@ -114,6 +129,8 @@ struct EstimatorOptions {
   // rescue_squares' wider tests accept (steep views, squares beside holes).
   SearchEffort rescue{0, 64, 10, 10, 3};
   CandidateSquareOptions rescue_squares = wide_square_options();
+  // ... and, in turn with those, the corners whose fourth dot is missing (holes).
+  CandidateSquareOptions rescue_corners = missing_corner_options();
   int relabel_radius = 4;        // sweep: twin x lattice shifts up to this many dots
   int relabel_refine = 3;        // ... best screened relabellings refined from scratch,
   double relabel_margin = 20.0;  // ... if screened within this of the best (sigma^2 summed)
@@ -145,8 +162,11 @@ struct PoseEstimate {
   Rigid T_viewer_projector;  // x_viewer = R x_projector + t, metres
   int inliers = 0;
   double rms = 0.0;          // radians, inlier ray-angle RMS
-  double cost = 0.0;         // refined cost, pitch^2 (see pose_refiner.h)
-  double ambiguity = 0.0;    // runner-up score / best score, 0..1 (see above)
+  double cost = 0.0;         // refined cost, sigma^2 per dot (see pose_refiner.h)
+  double inlier_cost = 0.0;  // ... over the matched dots only
+  double ambiguity = 0.0;    // 0..1, how well the runner-up explains the frame (see above)
+  // The pose passed every test but ambiguity: ok = false, the pose is the best guess.
+  bool ambiguous = false;
   std::vector<int> matches;  // per input point: model dot id or -1
   bool has_runner_up = false;
   Rigid runner_up_T_viewer_projector;

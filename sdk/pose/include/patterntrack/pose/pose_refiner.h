@@ -16,6 +16,9 @@
 // points of min(m, cost_clip)^2 with m the whitened distance (in sigmas) to the
 // matched model dot; unmatched points count cost_clip^2. The cost compares
 // hypotheses fairly: dots a hypothesis does not explain count fully.
+// `inlier_cost` is the same mean over the matched points only: near 2 (a chi^2 of
+// two degrees of freedom) for the true pose, 8-14 for a wrong pose that lands
+// many dots within the match radius by chance; it scales with the noise model.
 #pragma once
 
 #include <Eigen/Core>
@@ -44,9 +47,10 @@ struct RefineResult {
   Rigid T_projector_viewer;
   std::vector<int> match;  // per point: model dot id or -1
   int inliers = 0;
-  double rms = 0.0;   // radians, over inliers
-  double cost = 0.0;  // pitch^2, see above
-  bool ok = false;    // false when fewer than 4 points matched
+  double rms = 0.0;          // radians, over inliers
+  double cost = 0.0;         // pitch^2, see above
+  double inlier_cost = 0.0;  // sigma^2 per matched point, see above
+  bool ok = false;           // false when fewer than 4 points matched
 };
 
 // Matches every point to its nearest model dot within `tolerance` (pitch units).

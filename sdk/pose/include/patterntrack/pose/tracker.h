@@ -30,7 +30,9 @@
 // explains the dots better by twin_switch (whitened sigma^2, summed over dots
 // and frames) the track switches to it (source "twin"), and once it is worse by
 // twin_settled it is not weighed for twin_recheck seconds; weighing then goes on
-// from the faded evidence, not from zero.
+// from the faded evidence, not from zero. A track that starts from an ambiguous
+// search (PoseEstimate::ambiguous) reports ok = false, ambiguous, with its pose,
+// until that evidence is as clear as an unambiguous frame's.
 // A periodic check (research_period) corrects a track that locked onto a
 // minigrid-shifted assignment: the track's relabellings (lattice shifts, the
 // twin) are refined, and the best wins when its refined cost is lower by
@@ -124,8 +126,11 @@ class Tracker {
   // Picks best or runner-up of a search against the prediction (gate, then the track's
   // identity, then nearness on a tie), swapping the runner-up in; false: neither passes.
   bool choose_against_prior(PoseEstimate& f, const Rigid& pred, double dt, int n) const;
-  // Blends the measurement into the filter; true when the filter restarted from it.
+  // Blends the measurement into the filter (e becomes ok); true when the filter
+  // restarted from it, which opens the track's identity when e was ambiguous.
   bool accept(PoseEstimate& e, double timestamp);
+  // An open identity makes the answer ambiguous: ok = false, the pose still given.
+  void report_identity(PoseEstimate& e) const;
   void weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double timestamp, double dt,
                   bool fresh);
   // The absolute phase bookkeeping of an accepted estimate (see above); may move the
@@ -143,6 +148,8 @@ class Tracker {
   Eigen::Vector3d v_ = Eigen::Vector3d::Zero();  // m/s, viewer frame
   Eigen::Vector3d w_ = Eigen::Vector3d::Zero();  // rad/s, viewer frame (left increment)
   double evidence_ = 0.0;                        // summed cost(twin) - cost(track), sigma^2
+  // The track started from an ambiguous search and the twin evidence has not settled.
+  bool identity_open_ = false;
   double twin_quiet_until_ = -1e300;
   double last_search_ = -1e300;
   std::vector<int> phase_rows_{0};
