@@ -146,7 +146,7 @@ void PoseEstimator::take(const RefineResult& r, const std::string& what, PoseEst
   else if (r.rms > (search_index_ ? opt_.lattice_max_rms : opt_.max_rms) * index_.pitch())
     est.reason =
         what + " fits its dots poorly (rms " + std::to_string(r.rms / index_.pitch()) + " pitch)";
-  else if (r.inlier_cost > opt_.max_inlier_cost)
+  else if (r.inlier_cost > (search_index_ ? opt_.lattice_max_inlier_cost : opt_.max_inlier_cost))
     est.reason = what + " fits its dots poorly (" + std::to_string(r.inlier_cost) +
                  " sigma^2 per matched dot)";
   else
@@ -226,7 +226,8 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& measured, bool thor
   }
   // Each pass swept its own best's relabellings; the best of the merged passes gets
   // its sweep too (its twin or a lattice shift may fit better than all of them).
-  if (more_passes && opt_.relabel_radius > 0) relabel_sweep(P, full);
+  // (Several phases: the phase sweep below weighs the merged best's alternatives.)
+  if (more_passes && opt_.relabel_radius > 0 && !search_index_) relabel_sweep(P, full);
   if (search_index_) {
     phase_sweep(P, full);
     report_phases(P, full[0], est, true, true);
@@ -250,7 +251,8 @@ void PoseEstimator::take_best(const std::vector<RefineResult>& full, const std::
   est.runner_up_matches = ru.match;
   const double excess = static_cast<double>(full[0].match.size()) * (ru.cost - full[0].cost);
   est.ambiguity = std::exp(-std::max(0.0, excess) / opt_.ambiguity_scale);
-  if (est.ok && est.ambiguity >= opt_.max_ambiguity) {
+  const double max_ambiguity = search_index_ ? opt_.lattice_max_ambiguity : opt_.max_ambiguity;
+  if (est.ok && max_ambiguity < 1.0 && est.ambiguity >= max_ambiguity) {
     est.ok = false;
     est.ambiguous = true;
     est.reason = what + " is ambiguous: the runner-up fits within " + std::to_string(excess) +
@@ -603,7 +605,9 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
   // pattern's edge when b is the shifted one) but not push the patch off the lattice:
   // then it is not an alternative explanation of the same dots. Lost dots count in
   // the screened cost.
-  const int keep = matched - std::max(2, matched / 5);
+  // (A model of several phases keeps the tight limit: there the phase sweep weighs
+  // the twin and its phase labellings, and more candidates only add near-ties.)
+  const int keep = matched - std::max(2, matched / (search_index_ ? 20 : 5));
   const double clip_half = 0.5 * ro.cost_clip * ro.cost_clip;
   // Labels of b's matches after the twin (tw) and a lattice shift (dc, dr); false
   // once more dots fall off the lattice than `keep` allows.
@@ -659,8 +663,9 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
   // The roll twin always competes, of b and of the sweep's new best (a relabelling
   // that combines the twin and a shift can beat b and still be the truth's twin):
   // on a small patch the twin's relabelling loses more dots than the screen keeps,
-  // and it is the alternative a single frame most often fails.
-  if (index_.has_twin()) {
+  // and it is the alternative a single frame most often fails. (Several phases: the
+  // phase sweep weighs the twin with its phase labellings.)
+  if (index_.has_twin() && !search_index_) {
     sort_by_cost(full);
     const RefineResult top = full[0];
     for (const RefineResult* r : {&b, &top}) {

@@ -2,6 +2,8 @@
 // partial patterns, too few dots, non-finite input.
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <random>
 
 #include "patterntrack/pose/pose_estimator.h"
@@ -258,4 +260,50 @@ TEST(PoseEstimator, OptionsOutsideTheirLimitsAreRefused) {
   o = {};
   o.thorough.min_squares = 40;
   EXPECT_THROW(PoseEstimator(model(), o), std::invalid_argument);
+}
+
+TEST(PoseEstimator, AmbiguityIsTheRunnerUpsExcessCostAndAmbiguousIsNotOk) {
+  // One phase: the model the ambiguity is calibrated for (max_ambiguity applies).
+  const pt::PatternModel one = model().select(model().default_phase());
+  const PoseEstimator est(one);
+  const auto& o = est.options();
+  std::mt19937 rng(11);
+  int with_runner_up = 0, ambiguous = 0;
+  for (int k = 0; k < 40; ++k) {
+    const Scene s = make_scene(one, rng);
+    if (s.points.cols() < 12) continue;
+    const auto e = est.estimate(s.points);
+    if (!e.has_runner_up) continue;
+    ++with_runner_up;
+    const double excess = static_cast<double>(s.points.cols()) * (e.runner_up_cost - e.cost);
+    EXPECT_NEAR(e.ambiguity, std::exp(-std::max(0.0, excess) / o.ambiguity_scale), 1e-9);
+    if (e.ok) {
+      EXPECT_LT(e.ambiguity, o.max_ambiguity);
+    }
+    if (e.ambiguous) {
+      ++ambiguous;
+      EXPECT_FALSE(e.ok);
+      EXPECT_GE(e.ambiguity, o.max_ambiguity);
+      EXPECT_NE(e.reason.find("ambiguous"), std::string::npos) << e.reason;
+    }
+  }
+  EXPECT_GE(with_runner_up, 20);
+  EXPECT_LT(ambiguous, with_runner_up);
+}
+
+TEST(PoseEstimator, APoseThatFitsItsMatchedDotsPoorlyIsNotOk) {
+  std::mt19937 rng(12);
+  Scene s;
+  do s = make_scene(model(), rng);
+  while (s.points.cols() < 30);
+  const PoseEstimator est(model());
+  const auto e = est.refine_from(s.points, s.T_viewer_projector, 0.4);
+  ASSERT_TRUE(e.ok) << e.reason;
+  EXPECT_GT(e.inlier_cost, 0.0);
+  EXPECT_LT(e.inlier_cost, est.options().max_inlier_cost);
+  pt::pose::EstimatorOptions strict;
+  strict.max_inlier_cost = 0.5 * e.inlier_cost;
+  const auto f = PoseEstimator(model(), strict).refine_from(s.points, s.T_viewer_projector, 0.4);
+  EXPECT_FALSE(f.ok);
+  EXPECT_NE(f.reason.find("per matched dot"), std::string::npos) << f.reason;
 }

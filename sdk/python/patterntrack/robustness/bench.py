@@ -6,8 +6,11 @@ frames at 30 FPS (projector 0.2 m/s and 20 deg/s mean, viewer a quarter of
 that, both with tremor) through one `Tracker` each. Frames with at least
 `min_dots` pattern dots count. A pose is right within 10 cm and 5 deg of the
 truth; `ok` but not right is wrong. Errors (mean, median) are over right poses;
-times are the solver's CPU time on the calling thread. Ambiguity is checked
-against its contract: among ok frames with ambiguity < 0.5, the share wrong.
+times are the solver's CPU time on the calling thread. Frames without a pose
+include the ambiguous ones (ok False, `ambiguous` True: the pose is a guess the
+frame cannot confirm); how often that guess is right is printed too. Ambiguity is
+checked against its contract: among ok frames with ambiguity < 0.5, the share
+wrong.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ class _Tally:
 
     def __init__(self) -> None:
         self.frames = self.right = self.wrong = self.none = 0
+        self.ambiguous = self.ambiguous_right = 0  # not ok for ambiguity; its guess right
         self.pos, self.ang, self.times = [], [], []
         self.low_amb = self.low_amb_wrong = 0
         self.wrong_kinds = {"twin": 0, "rotated": 0, "far": 0}
@@ -64,12 +68,15 @@ class _Tally:
         small = frame.dots < 40
         self.small[0] += small
         self.times.append(est.cpu_time_s)
-        if not est.ok:
-            self.none += 1
-            return
         pe = float(np.linalg.norm(est.t - frame.t_viewer_projector))
         ae = angle_deg(est.R, frame.R_viewer_projector)
         right = pe < RIGHT_POSITION_M and ae < RIGHT_ANGLE_DEG
+        if not est.ok:
+            self.none += 1
+            if est.ambiguous:
+                self.ambiguous += 1
+                self.ambiguous_right += right
+            return
         if est.ambiguity < 0.5:
             self.low_amb += 1
             self.low_amb_wrong += not right
@@ -93,6 +100,8 @@ class _Tally:
             "right_pct": pct(self.right, self.frames),
             "wrong_pct": pct(self.wrong, self.frames),
             "no_pose_pct": pct(self.none, self.frames),
+            "ambiguous_pct": pct(self.ambiguous, self.frames),
+            "ambiguous_guess_right_pct": pct(self.ambiguous_right, self.ambiguous),
             "wrong_kinds": self.wrong_kinds,
             "position_m": summary_stats(self.pos),
             "angle_deg": summary_stats(self.ang),
@@ -209,7 +218,8 @@ def print_figures(res: dict, out=print) -> None:
         out(
             f"{name}: {f['frames']} frames: right {f['right_pct']:.1f} %, ok but wrong "
             f"{f['wrong_pct']:.2f} % ({k['twin']} roll twin, {k['rotated']} rotated, {k['far']} "
-            f"far), no pose {f['no_pose_pct']:.1f} %"
+            f"far), no pose {f['no_pose_pct']:.1f} % (of which ambiguous "
+            f"{f['ambiguous_pct']:.1f} %, its guess right {f['ambiguous_guess_right_pct']:.0f} %)"
         )
         out(
             f"  right poses: position mean {100 * p['mean']:.2f} cm, median "

@@ -41,6 +41,7 @@
 // likelihood ratio; the scale is wider as real noise exceeds the model.
 // An estimate with ambiguity >= max_ambiguity is not ok (ambiguous = true, the
 // pose and the runner-up still filled in): one frame cannot tell, a tracker can.
+// Calibrated for a model of one phase (lattice_max_ambiguity for several).
 // A pose must also fit the dots it matches: at most max_inlier_cost sigma^2 per
 // matched dot (about 2 for the truth; a wrong pose that lands half the dots within
 // the match radius by chance costs 8-14).
@@ -113,14 +114,22 @@ struct EstimatorOptions {
   double min_inlier_fraction = 0.5;  // ... and this share of all dots
   double max_rms = 0.22;             // pitch units: inlier RMS of an accepted pose
   double max_inlier_cost = 5.0;      // sigma^2 per matched dot of an accepted pose
-  double max_ambiguity = 0.5;        // an estimate this ambiguous or more is not ok
-  double ambiguity_scale = 4.0;      // sigma^2 summed: ambiguity = exp(-D / scale), above
-  double coarse_fraction = 0.2;      // share of dots a coarse hypothesis must explain
-  double coarse_tolerance = 0.35;    // pitch units, coarse scoring
-  double max_fourth_angle = 0.35;    // pitch units, P4P fourth-corner gate
-  double good_fraction = 0.85;       // a refined pose explaining this share of dots ...
-  double settled_cost = 6.0;         // ... at most this cost (sigma^2 per dot) ends the search
-  bool use_symmetry = true;          // score square classes first (see above)
+  // ... for a model of several phases: one phase's frame fits the whole lattice's
+  // labels at 6-7 sigma^2 per dot (the phases' sphere-map distortion), and its
+  // lattice_max_rms test stays the main one.
+  double lattice_max_inlier_cost = 10.0;
+  double max_ambiguity = 0.5;  // an estimate this ambiguous or more is not ok (1: never)
+  // ... for a model of several phases, where a one-phase frame's roll twin fits nearly
+  // as well as the truth on most frames yet the best is right: not calibrated there,
+  // so the ambiguity is reported and a tracker decides (1: never refused).
+  double lattice_max_ambiguity = 1.0;
+  double ambiguity_scale = 4.0;    // sigma^2 summed: ambiguity = exp(-D / scale), above
+  double coarse_fraction = 0.2;    // share of dots a coarse hypothesis must explain
+  double coarse_tolerance = 0.35;  // pitch units, coarse scoring
+  double max_fourth_angle = 0.35;  // pitch units, P4P fourth-corner gate
+  double good_fraction = 0.85;     // a refined pose explaining this share of dots ...
+  double settled_cost = 6.0;       // ... at most this cost (sigma^2 per dot) ends the search
+  bool use_symmetry = true;        // score square classes first (see above)
   // The fast pass runs first; the thorough pass only when the fast one leaves the
   // frame unsettled (see good_fraction, settled_cost), and both answers compete.
   SearchEffort fast{1, 8, 0, 2, 1};
