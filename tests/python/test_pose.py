@@ -49,6 +49,21 @@ def test_estimates_a_simulated_study_frame(model):
     assert est.rms >= 0.0 and est.time_s > 0.0 and est.cpu_time_s >= 0.0
 
 
+def test_an_estimate_at_max_ambiguity_is_ambiguous_not_ok(model):
+    # One phase: max_ambiguity applies. Strict enough that this frame's runner-up
+    # makes it ambiguous; the pose is still given.
+    one = model.select(model.default_phase)
+    vis, T_vp = _study_frame(one)
+    pts = vis.points_viewer + np.random.default_rng(1).normal(0, 0.001, vis.points_viewer.shape)
+    est = pt.estimate_pose(pts, one)
+    assert est.ok and not est.ambiguous, est.reason
+    assert est.has_runner_up and est.ambiguity < 0.5
+    assert 0.0 < est.inlier_cost < 5.0
+    amb = pt.estimate_pose(pts, one, {"max_ambiguity": est.ambiguity / 2})
+    assert not amb.ok and amb.ambiguous and "ambiguous" in amb.reason
+    assert np.linalg.norm(amb.t - T_vp.t) < 0.03
+
+
 @pytest.mark.parametrize(
     "bad, message",
     [

@@ -226,9 +226,11 @@ void bind_pose(py::module_& m) {
                     "shift) explains the frame, 0..1: exp(-D / ambiguity_scale) with D its excess "
                     "whitened cost summed over the dots (sigma^2); 1 a tie, 0 no runner-up. An "
                     "estimate with ambiguity >= max_ambiguity (default 0.5) is not ok and has "
-                    "ambiguous = True. Calibrated on the independent bench's tuning seeds "
-                    "(docs/robustness.md): of ok estimates (ambiguity < 0.5), at most 0.5 % are "
-                    "wrong (off by more than 10 cm or 5 deg) on scenes of that distribution.")
+                    "ambiguous = True. Calibrated for a model of one phase on the independent "
+                    "bench (docs/robustness.md): of ok estimates (ambiguity < 0.5), 1.5 % wrong "
+                    "(off by more than 10 cm or 5 deg) on the tuning seeds and 0.63 % on the "
+                    "reporting seed; the target of 0.5 % is not met yet. A model of several "
+                    "phases reports it without refusing (lattice_max_ambiguity).")
       .def_readonly("ambiguous", &PoseEstimate::ambiguous,
                     "True when the pose passed every test but ambiguity: ok is False, the "
                     "pose (and runner_up_R/t) is the best guess; a Tracker resolves it "

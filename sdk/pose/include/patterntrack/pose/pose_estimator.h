@@ -45,8 +45,11 @@
 // A pose must also fit the dots it matches: at most max_inlier_cost sigma^2 per
 // matched dot (about 2 for the truth; a wrong pose that lands half the dots within
 // the match radius by chance costs 8-14).
-// Measured meaning (independent robustness bench, docs/robustness.md): see there
-// for the share of ok estimates that are wrong on the tuning and reporting seeds.
+// Measured meaning (independent robustness bench, one-phase model, simulated;
+// docs/robustness.md): of ok estimates (so ambiguity < 0.5), 7 of 457 wrong (1.5 %,
+// off by more than 10 cm or 5 deg) on tuning seeds 0-1 and 2 of 315 (0.63 %) on
+// reporting seed 1000; the contract's 0.5 % is not met yet. What is left wrong is
+// mostly not a tie with the runner-up (a miss, or data favouring the roll twin).
 #pragma once
 
 #include <Eigen/Core>
