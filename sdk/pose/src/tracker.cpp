@@ -80,7 +80,9 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
   // The twin of this frame's own measurement: no drift of a separately tracked twin.
   const PoseEstimate a = est_.twin_of(points, e);
   const double n = static_cast<double>(points.cols());
-  if (!a.ok || a.inliers < opt_.min_track_fraction * e.inliers) {
+  // The twin's refined cost is the evidence, also when it fails the estimator's fit
+  // test on this frame (a frame the track fits poorly too); too few dots is no twin.
+  if (a.inliers < opt_.min_track_fraction * e.inliers) {
     evidence_ = 0.0;
     twin_quiet_until_ = timestamp + opt_.twin_recheck;
     identity_open_ = false;  // the twin does not explain the frame
@@ -247,11 +249,16 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
       const bool fresh = accept(p, timestamp);
       weigh_twin(points, p, timestamp, dt, fresh);
       resolve_phase(points, p, fresh, continued && p.source != "twin", pred, timing);
+      report_identity(p);
       return p;
     };
     // f explains the dots better than the track's fit by research_margin (summed cost).
+    // The roll twin of the track (turned by more than a right angle) is not judged on
+    // one frame: its evidence is summed over frames (weigh_twin).
     auto beats_track = [&](const PoseEstimate& f) {
-      return static_cast<double>(n) * (e.cost - f.cost) > opt_.research_margin;
+      const bool twin_of_track =
+          rotation_angle_between(f.T_viewer_projector.R, pred.R) > 0.5 * M_PI;
+      return !twin_of_track && static_cast<double>(n) * (e.cost - f.cost) > opt_.research_margin;
     };
     if (e.ok && e.inliers >= opt_.min_track_fraction * n &&
         passes_gate(e.T_viewer_projector, pred, dt)) {

@@ -30,7 +30,10 @@
 // explains the dots better by twin_switch (whitened sigma^2, summed over dots
 // and frames) the track switches to it (source "twin"), and once it is worse by
 // twin_settled it is not weighed for twin_recheck seconds; weighing then goes on
-// from the faded evidence, not from zero. A track that starts from an ambiguous
+// from the faded evidence, not from zero. The twin's refined cost counts also on a
+// frame where it fails the estimator's per-dot fit test, and a search's answer
+// that is the track's twin (turned by more than a right angle) does not replace
+// the track on one frame's margin. A track that starts from an ambiguous
 // search (PoseEstimate::ambiguous) reports ok = false, ambiguous, with its pose,
 // until that evidence is as clear as an unambiguous frame's.
 // A periodic check (research_period) corrects a track that locked onto a
