@@ -18,14 +18,19 @@ new pose as it is estimated:
      "position": [x, y, z],            # metres, peer device origin in `frame`
      "quaternion": [qx, qy, qz, qw],   # peer device orientation in `frame` (unit)
      "quality": 0.93,                  # 0..1, higher is better (inlier share, residual)
-     "inliers": 121, "rms": 0.0021}    # matched dots, residual metres
+     "inliers": 121, "rms": 0.0021,    # matched dots, residual metres
+     "emitter_track": 3,               # only from a module locked on to free-running
+     "emission_index": 901,            #   emitters: its emitter track and emission
+     "dots_left_out": 12}              #   index, and dots of other bands not used
     {"type": "lost", "peer": "...", "timestamp": ...}   # the peer was not found
 
 Every pose names its frame: "phone_world" once the host has this phone's world pose
 from the phone stream and the module's T_phone_ir (positions then sit in the AR
 session's world, with the OpenCV axes above; see host-tools/examples for Unity and
 WebXR axes), else "module_ir" (the module's IR camera frame). The hello's `frame` is
-that of the latest pose ("module_ir" before the first). Messages from clients are
+that of the latest pose ("module_ir" before the first). A free-running module's peers
+are named "<module>/emitter<track>" (the module's emitter track), a controlled one's
+"<module>/slot<slot>". Messages from clients are
 ignored except {"type": "ping"}, answered with {"type": "pong"}.
 
 Plain HTTP GET requests (no WebSocket upgrade) to `/` and `/pose_client.mjs` get the
@@ -121,8 +126,11 @@ def pose_message(
     inliers: int = 0,
     rms: float = 0.0,
     frame: str = "module_ir",
+    emitter_track: int | None = None,
+    emission_index: int | None = None,
+    dots_left_out: int = 0,
 ) -> dict:
-    return {
+    msg = {
         "type": "pose",
         "peer": peer,
         "module": module,
@@ -134,6 +142,11 @@ def pose_message(
         "inliers": int(inliers),
         "rms": round(float(rms), 6),
     }
+    if emitter_track is not None:
+        msg["emitter_track"] = int(emitter_track)
+        msg["emission_index"] = int(emission_index) if emission_index is not None else None
+        msg["dots_left_out"] = int(dots_left_out)
+    return msg
 
 
 class PoseServer:

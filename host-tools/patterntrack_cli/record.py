@@ -29,6 +29,12 @@ def register(sub) -> None:
         "--capture", type=Path, help="record a capture folder's frames instead of live modules"
     )
     p.add_argument("--daemon", type=Path, help="patterntrackd for --capture (default: build/)")
+    p.add_argument(
+        "--free-running",
+        action="store_true",
+        help="capture folders: run patterntrackd's passive lock (lock.emitters free-running), "
+        "so every frame carries its lock label (not steered: a folder's frames stay sweeping)",
+    )
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--frames", type=int, help="stop after this many dot frames")
     p.add_argument("--force", action="store_true", help="overwrite an existing dot log")
@@ -111,7 +117,7 @@ def run(args) -> int:
 
 def _record_capture(args) -> int:
     try:
-        src = CaptureRun(args.capture, args.daemon)
+        src = CaptureRun(args.capture, args.daemon, free_running=args.free_running)
     except SessionError as e:
         raise CommandError(str(e)) from e
     log = LogWriter(args.out)

@@ -11,8 +11,10 @@ on the way counted and reported (never skipped without a word).
     consumer (paced replay) never makes the daemon drop frames; its warnings (bad
     frames) are passed on to our stderr as they come. Each frame is rebuilt as the
     wire dot frame the module would send: every dot with its centroid, intensity,
-    area, quality bits and (when lifted) 3D point, so a recording holds what the
-    module sent.
+    area, quality bits and (when lifted) 3D point, and the lock label when the
+    daemon ran its passive lock (`free_running`: capture folders are not steered,
+    so their frames are "sweeping", but their bands are labelled), so a recording
+    holds what the module sent.
 
 Both yield `session.Dots` whose `raw` is the frame's wire message.
 """
@@ -102,8 +104,21 @@ class DotLog:
             )
 
 
+def _lock_label(j: dict) -> wire.LockLabel:
+    """The wire lock label of a jsonl dot frame's `lock` object (rows as `first_row`,
+    `last_row` there)."""
+    bands = [
+        {"first_row_px": b["first_row"], "last_row_px": b["last_row"], "emitter": b["emitter"],
+         "emission_index": b["emission_index"], "several": b["several"]}
+        for b in j.get("bands", [])
+    ]  # fmt: skip
+    fields = {k: v for k, v in j.items() if k != "bands"}
+    return wire.from_dict("dot_frame", {"lock": {**fields, "bands": bands}}).lock
+
+
 def _wire_frame(j: dict) -> wire.DotFrame:
-    """The wire dot frame of one line of patterntrackd's jsonl output: all dots."""
+    """The wire dot frame of one line of patterntrackd's jsonl output: all dots, and
+    its lock label when it has one."""
     dots = j["dots"]
     n = len(dots)
     px = np.asarray([[d["u"], d["v"]] for d in dots], float).reshape(n, 2)
@@ -116,6 +131,7 @@ def _wire_frame(j: dict) -> wire.DotFrame:
         slot=int(j["slot"]), exposure_start_ns=int(j["exposure_start_ns"]),
         row_time_ns=int(j.get("row_time_ns", 0)), exposure_us=int(j.get("exposure_us", 0)),
         flags=int(j["flags"]), width_px=int(j.get("width", 0)), height_px=int(j.get("height", 0)),
+        lock=_lock_label(j["lock"]) if j.get("lock") is not None else None,
     )  # fmt: skip
 
 
@@ -127,7 +143,14 @@ def frame_files(folder: Path) -> list[Path]:
 class CaptureRun:
     """A capture folder's frames through the real firmware pipeline (detector, lifter)."""
 
-    def __init__(self, folder: Path, daemon: Path | None = None, module_id: int = 0xCAB7, log=None):
+    def __init__(
+        self,
+        folder: Path,
+        daemon: Path | None = None,
+        module_id: int = 0xCAB7,
+        log=None,
+        free_running: bool = False,
+    ):
         if not folder.is_dir():
             raise SessionError(f"{folder} is not a folder")
         if not (folder / "camera.json").is_file() or not (folder / "frames").is_dir():
@@ -141,6 +164,7 @@ class CaptureRun:
         self.folder = folder
         self.daemon = daemon or find_native_daemon()
         self.module_id = module_id
+        self.free_running = free_running  # run the daemon's passive lock: frames labelled
         self.log = log or sys.stderr
         self.damage = Damage()
         self.warnings = 0
@@ -162,7 +186,10 @@ class CaptureRun:
     def __iter__(self) -> Iterator[Dots]:
         with tempfile.TemporaryDirectory() as tmp:
             cfg = Path(tmp) / "daemon.json"
-            cfg.write_text(json.dumps({"module_id": self.module_id, "file": {"fps": 0}}))
+            settings: dict = {"module_id": self.module_id, "file": {"fps": 0}}
+            if self.free_running:
+                settings["lock"] = {"emitters": "free-running"}
+            cfg.write_text(json.dumps(settings))
             cmd = [str(self.daemon), "--source", f"file:{self.folder}", "--link", "jsonl:-",
                    "--config", str(cfg)]  # fmt: skip
             try:

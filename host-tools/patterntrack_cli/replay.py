@@ -47,6 +47,12 @@ def register(sub) -> None:
     p.add_argument(
         "--daemon", type=Path, help="patterntrackd for capture folders (default: build/)"
     )
+    p.add_argument(
+        "--free-running",
+        action="store_true",
+        help="capture folders: run patterntrackd's passive lock (lock.emitters free-running), "
+        "so every frame carries its lock label (not steered: a folder's frames stay sweeping)",
+    )
     add_output_options(p, serve_default=False)
     p.set_defaults(func=run)
 
@@ -102,7 +108,11 @@ def run(args) -> int:
     if not src.exists():
         raise CommandError(f"{src}: no such dot log or capture folder")
     try:
-        source = CaptureRun(src, args.daemon) if src.is_dir() else DotLog(src)
+        source = (
+            CaptureRun(src, args.daemon, free_running=args.free_running)
+            if src.is_dir()
+            else DotLog(src)
+        )
     except SessionError as e:
         raise CommandError(str(e)) from e
     truth = _truth(src) if src.is_dir() else None
@@ -122,9 +132,10 @@ def run(args) -> int:
             show(pose)
             publish(server, pose, time.time())
             # The daemon numbers a folder's frames in order (bad ones too): the
-            # sequence is the frame's index in the folder.
+            # sequence is the frame's index in the folder. The truth names peers by
+            # slot, which a free-running module's frames do not use.
             peers = truth.get(dots.sequence, {}) if truth is not None else {}
-            if dots.slot in peers:
+            if pose.emitter_track is None and dots.slot in peers:
                 d = pose.T_ir_projector[:3, 3] - peers[dots.slot][:3, 3]
                 errs.append(float(np.linalg.norm(d)))
     except SessionError as e:
@@ -142,6 +153,8 @@ def run(args) -> int:
     )
     for why, n in sorted(loop.reasons.items(), key=lambda kv: -kv[1]):
         print(f"  no pose: {why} ({n} frames)")
+    if split := loop.describe_split():
+        print(split)
     if pacer is not None and pacer.jumps:
         print(f"  {pacer.jumps} gaps in the frames' clock over {MAX_WAIT_S:.0f} s (or backwards) "
               "were not waited for")  # fmt: skip

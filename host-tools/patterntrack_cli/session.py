@@ -7,7 +7,13 @@ Sources yield `Dots`: one module frame's dots with a timestamp.
     `recordings.py`, which also counts what a recording lost.
 
 `PoseLoop` feeds each frame's lifted points to one `patterntrack.Tracker` per
-(module, slot): a slot is one peer's emitter time slot. A pose estimate is the
+(module, slot): a slot is one peer's emitter time slot. A module locked on to
+free-running emitters labels its frames instead (wire version 2, `frame.lock`): its
+slot means nothing, so its frames are keyed by emitter track, only the dots of one
+emission are fed (`patterntrack.links.emission_dots`: the other bands' dots are left
+out and counted) and a caught frame's (emitter track, emission index) goes to the
+Tracker as its `timing`, which resolves the absolute phase (docs/phases.md). A pose
+estimate is the
 peer projector's pose in the module's IR camera frame (T_ir_projector); the loop
 turns it into the peer *device* pose (T_ir_device = T_ir_projector T_device_projector^-1)
 and, when the phone's world pose and the pairing's T_phone_ir are known, into the
@@ -22,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 from patterntrack import wire
+from patterntrack.links.emission import emission_dots
 
 from .module_link import module_hex
 
@@ -43,6 +50,8 @@ class Dots:
     flags: int
     pixels: np.ndarray | None = None  # (M, 2) centroids of the lifted dots, pixels
     raw: bytes = b""  # the wire message, when the source had one
+    lock: wire.LockLabel | None = None  # the module's lock label (free-running emitters)
+    bands: np.ndarray | None = None  # (M,) band of each lifted dot in lock.bands, -1 none
 
 
 def frame_dots(frame, t: float, raw: bytes = b"") -> Dots:
@@ -50,9 +59,10 @@ def frame_dots(frame, t: float, raw: bytes = b"") -> Dots:
     px = np.asarray(frame.pixels, dtype=np.float64).reshape(-1, 2)
     q = np.asarray(frame.quality, dtype=np.int64).reshape(-1)
     lifted = (q & int(wire.DotQuality.LIFTED)) != 0
+    bands = np.asarray(frame.dot_bands, dtype=np.int64).reshape(-1)[lifted]
     return Dots(
         int(frame.module_id), int(frame.sequence), int(frame.slot), t, pts[lifted],
-        len(pts), int(frame.flags), px[lifted], raw,
+        len(pts), int(frame.flags), px[lifted], raw, frame.lock, bands,
     )  # fmt: skip
 
 
@@ -110,11 +120,15 @@ class PeerPose:
     rms: float
     quality: float
     T_ir_projector: np.ndarray  # 4x4, the estimator's answer
+    emitter_track: int | None = None  # the module's emitter track (free-running), else None
+    emission_index: int | None = None  # that emitter's emission the dots came from
+    dots_left_out: int = 0  # lifted dots of the frame from other bands / emissions
 
 
 @dataclass
 class PoseLoop:
-    """Trackers per (module, slot) and the frame composition described above."""
+    """Trackers per (module, slot) or (module, emitter track) and the frame composition
+    described above."""
 
     model: object  # patterntrack.PatternModel
     T_device_projector: np.ndarray  # peer device model, 4x4
@@ -124,6 +138,9 @@ class PoseLoop:
     poses: int = 0
     misses: int = 0
     reasons: dict = field(default_factory=dict)
+    split_frames: int = 0  # labelled frames with dots of other emissions left out
+    dots_left_out: int = 0  # lifted dots those frames did not feed to a pose
+    timed_frames: int = 0  # frames fed with the module's timing label
 
     def _tracker(self, key):
         import patterntrack as pt
@@ -137,18 +154,33 @@ class PoseLoop:
             self.trackers[key] = pt.Tracker(self.model)
         return self.trackers[key]
 
+    def _miss(self, why: str) -> None:
+        self.misses += 1
+        self.reasons[why] = self.reasons.get(why, 0) + 1
+
     def update(self, dots: Dots, T_world_phone: np.ndarray | None = None) -> PeerPose | None:
         self.frames += 1
-        if len(dots.points) < 4:
-            self.misses += 1
-            why = "fewer than 4 lifted dots"
-            self.reasons[why] = self.reasons.get(why, 0) + 1
+        bands = dots.bands if dots.bands is not None else np.full(len(dots.points), -1)
+        sel = emission_dots(dots.lock, bands)
+        if sel.left_out:
+            self.split_frames += 1
+            self.dots_left_out += sel.left_out
+        if sel.why:
+            self._miss(sel.why)
             return None
-        est = self._tracker((dots.module_id, dots.slot)).update(dots.points, dots.t)
+        points = dots.points[sel.keep]
+        if len(points) < 4:
+            self._miss("fewer than 4 lifted dots" + (" in one emission" if sel.left_out else ""))
+            return None
+        if sel.emitter is None:
+            key, peer = (dots.module_id, "slot", dots.slot), f"slot{dots.slot}"
+        else:
+            key, peer = (dots.module_id, "emitter", sel.emitter), f"emitter{sel.emitter}"
+        if sel.timing is not None:
+            self.timed_frames += 1
+        est = self._tracker(key).update(points, dots.t, timing=sel.timing)
         if not est.ok:
-            self.misses += 1
-            why = str(getattr(est, "reason", "no pose"))
-            self.reasons[why] = self.reasons.get(why, 0) + 1
+            self._miss(str(getattr(est, "reason", "no pose")))
             return None
         self.poses += 1
         T_ir_device = se3(est.R, est.t) @ np.linalg.inv(self.T_device_projector)
@@ -161,10 +193,20 @@ class PoseLoop:
         inl = int(getattr(est, "inliers", 0))
         rms = float(getattr(est, "rms", 0.0))
         amb = float(getattr(est, "ambiguity", 0.0))
-        share = inl / max(1, len(dots.points))
+        share = inl / max(1, len(points))
         quality = float(np.clip(share * (1.0 - 0.5 * np.clip(amb, 0, 1)), 0, 1))
-        peer = f"{module_hex(dots.module_id)}/slot{dots.slot}"
         return PeerPose(
-            peer, module_hex(dots.module_id), dots.t, T, frame, inl, rms, quality,
-            se3(est.R, est.t),
+            f"{module_hex(dots.module_id)}/{peer}", module_hex(dots.module_id), dots.t, T,
+            frame, inl, rms, quality, se3(est.R, est.t), sel.emitter, sel.emission_index,
+            sel.left_out,
         )  # fmt: skip
+
+    def describe_split(self) -> str:
+        """What the band split left out, for a run's summary ("" when nothing)."""
+        if not self.split_frames and not self.timed_frames:
+            return ""
+        return (
+            f"  free-running emitters: {self.timed_frames} frames fed with the module's "
+            f"timing label; {self.split_frames} frames held dots of other bands or "
+            f"emissions, {self.dots_left_out} lifted dots left out of the poses"
+        )

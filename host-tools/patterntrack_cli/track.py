@@ -86,6 +86,7 @@ def run(args) -> int:
     last_surface: dict[int, tuple] = {}
     surface_id = 0
     warned = False
+    announced: set[int] = set()  # free-running modules already named
     start = time.monotonic()
     try:
         while time.monotonic() < end:
@@ -112,6 +113,10 @@ def run(args) -> int:
                                 print(f"warning: {e}")
                             last_surface[mid] = (n, d)
                 for dots in live_dots(s, 0.05):
+                    if dots.module_id in s.free_running - announced:
+                        announced.add(dots.module_id)
+                        print(f"module {dots.module_id:016x}: free-running emitters (lock "
+                              "labels): one tracker per emitter track")  # fmt: skip
                     pose = loop.update(dots, T_wp)
                     if pose is None:
                         continue
@@ -137,6 +142,8 @@ def run(args) -> int:
           f"{loop.misses} frames without a pose")  # fmt: skip
     for why, n in sorted(loop.reasons.items(), key=lambda kv: -kv[1]):
         print(f"  no pose: {why} ({n} frames)")
+    if split := loop.describe_split():
+        print(split)
     rejected = sum(len([a for _, a in s.acks if int(a.code) != 0]) for s in sources)
     if rejected:
         print(f"warning: the module refused {rejected} surface messages: run "

@@ -130,9 +130,15 @@ class Printer:
         self.last[p.peer] = now
         x, y, z = p.T[:3, 3]
         ang = np.degrees(np.arccos(np.clip((np.trace(p.T[:3, :3]) - 1) / 2, -1, 1)))
+        emission = ""
+        if p.emitter_track is not None:
+            emission = f"  emission {p.emission_index}"
+            if p.dots_left_out:
+                emission += f" ({p.dots_left_out} dots of other bands left out)"
         self.stream.write(
             f"{p.peer:<26} t={p.t:14.3f}  pos ({x:+.3f}, {y:+.3f}, {z:+.3f}) m  "
-            f"rot {ang:6.1f} deg  dots {p.inliers:3d}  quality {p.quality:.2f}  [{p.frame}]\n"
+            f"rot {ang:6.1f} deg  dots {p.inliers:3d}  quality {p.quality:.2f}  "
+            f"[{p.frame}]{emission}\n"
         )
         self.stream.flush()
 
@@ -150,5 +156,8 @@ def publish(server: PoseServer | None, p: PeerPose, timestamp: float) -> None:
                 p.inliers,
                 p.rms,
                 p.frame,
+                p.emitter_track,
+                p.emission_index,
+                p.dots_left_out,
             )  # fmt: skip
         )

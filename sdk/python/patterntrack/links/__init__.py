@@ -10,6 +10,8 @@
 - ``ModuleHost``: the host's end of one link: per module a time sync client (without
   waiting) and a signed sender, its acks and status; every host tool talks to modules
   through it.
+- ``emission_dots``: the dots of one emission of a labelled dot frame (free-running
+  emitters, ``frame.lock``) and its timing label for the pose ``Tracker``.
 
 Every link returns ``Received`` items (module id, decoded message, host receive time,
 session). Dot frames are accepted only from paired module ids unless the link was made
@@ -18,6 +20,7 @@ with ``accept_any=True``.
 
 from .base import Link, LinkClosed, ModuleFilter, Received
 from .device import DeviceLink
+from .emission import EmissionDots, emission_dots
 from .hid import HidLink, NoDeviceError
 from .host import ModuleHost
 from .sender import AuthenticatedSender, ModuleRejected, next_counter
@@ -28,6 +31,7 @@ from .udp import UdpLink
 __all__ = [
     "AuthenticatedSender",
     "DeviceLink",
+    "EmissionDots",
     "HidLink",
     "Link",
     "LinkClosed",
@@ -39,5 +43,6 @@ __all__ = [
     "SerialLink",
     "TimeSyncClient",
     "UdpLink",
+    "emission_dots",
     "next_counter",
 ]

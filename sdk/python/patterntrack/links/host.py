@@ -5,6 +5,10 @@
 dot frames are never held up by an exchange), an ``AuthenticatedSender`` for the
 modules whose pairing key it has, and the module's acks and status. ``poll`` hands
 out the dot frames; ``host_time_ns`` maps a module timestamp onto the host clock.
+A dot frame of a module locked on to free-running emitters keeps its lock label
+(``r.payload.lock``, wire version 2) and the module is listed in ``free_running``;
+``emission_dots`` (``links/emission.py``) picks one emission's dots and the timing label
+for the pose tracker.
 
 With ``receive_thread=True`` a thread of its own takes messages off the link as they
 arrive (stamped then by the link) and leaves decoding to ``poll``: while the host is
@@ -54,6 +58,7 @@ class ModuleHost:
         self.heard: dict[int, float] = {}  # module id -> host monotonic s it was last heard
         self.acks: list[tuple[int, object]] = []  # (module id, wire.Ack) in arrival order
         self.status: dict[int, object] = {}  # module id -> its last wire.Status
+        self.free_running: set[int] = set()  # modules whose dot frames carry a lock label
         self._last_sync: dict[int, float] = {}
         self._received: queue.SimpleQueue[tuple] | None = None  # units from read_units
         self._receiving = False
@@ -146,6 +151,8 @@ class ModuleHost:
             return False
         self.heard[mid] = time.monotonic()
         if r.type == wire.MsgType.DOT_FRAME:
+            if r.payload.lock is not None:
+                self.free_running.add(mid)
             return True
         if r.type == wire.MsgType.TIME_SYNC_RESPONSE:
             self.client(mid).answer(r)
