@@ -138,7 +138,7 @@ class PoseLoop:
     poses: int = 0
     misses: int = 0
     reasons: dict = field(default_factory=dict)
-    split_frames: int = 0  # labelled frames with dots of other emissions left out
+    split_frames: int = 0  # labelled frames fed with dots of other emissions left out
     dots_left_out: int = 0  # lifted dots those frames did not feed to a pose
     timed_frames: int = 0  # frames fed with the module's timing label
 
@@ -162,12 +162,12 @@ class PoseLoop:
         self.frames += 1
         bands = dots.bands if dots.bands is not None else np.full(len(dots.points), -1)
         sel = emission_dots(dots.lock, bands)
-        if sel.left_out:
-            self.split_frames += 1
-            self.dots_left_out += sel.left_out
         if sel.why:
             self._miss(sel.why)
             return None
+        if sel.left_out:
+            self.split_frames += 1
+            self.dots_left_out += sel.left_out
         points = dots.points[sel.keep]
         if len(points) < 4:
             self._miss("fewer than 4 lifted dots" + (" in one emission" if sel.left_out else ""))

@@ -116,6 +116,7 @@ def test_caught_in_a_band_of_several_emissions_is_not_posed(monkeypatch):
     assert loop.update(frame_dots(f, 0.0)) is None
     assert loop.trackers == {} and loop.misses == 1
     assert any("several" in why for why in loop.reasons)
+    assert loop.split_frames == 0 and loop.describe_split() == ""
 
 
 @needs_tracker
@@ -154,6 +155,23 @@ def test_dot_log_keeps_the_labels(tmp_path):
         ]
         assert d.bands.tolist() == f.dot_bands.tolist()  # every dot lifted here
     assert back[3].lock is None and (back[3].bands == -1).all()
+
+
+@needs_tracker
+def test_replay_of_a_labelled_dot_log_tracks_per_emitter(tmp_path, capsys):
+    (px, pts), _ = peer_frame_data()
+    out = tmp_path / "l.ptlog"
+    log = LogWriter(out)
+    for s in range(10):
+        log.write(wire.encode(MID, labelled_frame(s, px, pts)))
+    log.finish(keep=True)
+    capsys.readouterr()
+    assert cli.main(["replay", str(out), "--speed", "recorded", "--print-rate", "100"]) == 0
+    text = capsys.readouterr().out
+    assert "replayed 10 frames" in text and " 10 poses" in text
+    assert f"{MID:016x}/emitter{EMITTER}" in text and "emission 36" in text
+    assert "10 frames fed with the module's timing label" in text
+    assert "400 lifted dots left out" in text
 
 
 def test_capture_jsonl_lock_object_becomes_the_wire_label():
