@@ -18,10 +18,12 @@ CameraTimingParams ov5647_1080p_mode_for_640x360() {
 
 CameraTimingParams ov5647_vga_mode() {
   CameraTimingParams p = ov5647_1080p_mode_for_640x360();
-  p.geometry.line_ns = 33'675;
+  // 1852 pixels per line at 58.333 MHz (the kernel driver's VGA mode registers; its
+  // PIXEL_RATE said 55 MHz, 33.67 us lines, until commit c063632b494b fixed it).
+  p.geometry.line_ns = 31'749;
   p.geometry.stream_rows = 480;
   p.geometry.sensor_rows_per_stream_row = 1;
-  p.geometry.min_frame_ns = 16'972'000;  // 504 lines
+  p.geometry.min_frame_ns = 504 * p.geometry.line_ns;  // 504 lines: 16.0 ms
   return p;
 }
 

@@ -31,7 +31,7 @@ struct CameraTimingParams {
 
 // Presets. Line times from the sensor modes: OV5647 1920x1080 (the mode libcamera
 // picks for 640x360: 30.62 fps, 29.6 us lines, 1080 rows read in 32 ms) and
-// 640x480 binned (58.9 fps, 33.7 us lines, 16.2 ms readout); IMX296 1456x1088
+// 640x480 binned (62.5 fps, 31.75 us lines, 15.2 ms readout); IMX296 1456x1088
 // (14.8 us lines, 16.1 ms readout, 60 fps).
 CameraTimingParams ov5647_1080p_mode_for_640x360();
 CameraTimingParams ov5647_vga_mode();

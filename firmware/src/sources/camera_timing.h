@@ -30,7 +30,10 @@ bool parse_sensor_mode(const std::string& text, const std::string& sensor, Senso
 
 // The mode this firmware pins per sensor (kernel driver mode tables):
 //  ov5647 640x480:10  2x2 binned full field, 58.333 MHz pixel rate, 1852-pixel
-//                     lines (31.75 us), 504 lines minimum: 16.0 ms frames
+//                     lines (31.75 us), 504 lines minimum: 16.0 ms frames (Linux
+//                     ov5647.c; kernels before commit c063632b494b, "Fix
+//                     PIXEL_RATE value for VGA mode", report 55 MHz: 33.67 us
+//                     lines, 58.92 fps, though the registers give 58.333 MHz)
 //  imx296 1456x1088:10 the sensor's only mode
 SensorMode default_sensor_mode(const std::string& sensor);
 
