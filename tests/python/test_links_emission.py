@@ -84,3 +84,12 @@ def test_frame_from_the_wire_selects_by_row():
     sel = emission_dots(f.lock, f.dot_bands)
     assert sel.keep.tolist() == [True, True, True, False, False, False]
     assert sel.timing == (5, 901) and sel.left_out == 3
+
+
+def test_label_the_tracker_cannot_take_keeps_the_dots_without_timing():
+    lab = label([band(10, 40, 5, -3)], 5, -3, caught=True)
+    sel = emission_dots(lab, [0, 0])
+    assert sel.keep.all() and sel.timing is None and sel.emission_index == -3
+    big = 2**31
+    sel = emission_dots(label([band(10, 40, big, 7)], big, 7, caught=True), [0])
+    assert sel.keep.all() and sel.timing is None and sel.emitter == big

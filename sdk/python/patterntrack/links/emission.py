@@ -10,8 +10,9 @@ emission only. ``emission_dots`` picks them:
 
 - no label (version 1, a module whose emitters obey the host's slots): every dot;
 - steered and caught: the dots of the bands of that emission (emitter track, emission
-  index), with that pair as the timing label for ``Tracker.update(..., timing=...)``; none
-  when only a ``several`` band holds it;
+  index), with that pair as the timing label for ``Tracker.update(..., timing=...)`` (a
+  pair it cannot take: the dots without timing); none when only a ``several`` band
+  holds it;
 - sweeping, or the pulse missed: the dots of the single-emission band group with the most
   dots that a tracked emitter explains, without a timing label; none when no band is named.
 
@@ -26,6 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import wire
+
+_MAX_TRACK = 2**31 - 1  # largest emitter track the pose Tracker's timing takes
 
 
 @dataclass(frozen=True)
@@ -73,7 +76,10 @@ def emission_dots(lock: wire.LockLabel | None, dot_bands) -> EmissionDots:
                 else "no dots in the band of the caught emission"
             )
             return result(keep, target[0], target[1], None, why)
-        return result(keep, target[0], target[1], target)
+        # The Tracker takes track ids that fit an int32 and emission indices >= 0; the
+        # wire allows more (u32, i64), and such a label is kept without its timing.
+        usable = target[0] <= _MAX_TRACK and target[1] >= 0
+        return result(keep, target[0], target[1], target if usable else None)
     groups: dict[tuple[int, int], list[int]] = {}
     for i, b in enumerate(bands):
         if b.emitter > 0 and not b.several:
