@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from .cli import CommandError
+from .cli import CommandError, UsageError
 from .live import open_sources, paired_records
 from .progress import Progress
 from .recordings import CaptureRun
@@ -82,6 +82,11 @@ class LogWriter:
 
 
 def run(args) -> int:
+    if args.free_running and not args.capture:
+        raise UsageError(
+            "--free-running is for --capture folders: a live module runs its lock as its "
+            "own config says (lock.emitters)"
+        )
     _check_out(args.out, args.force)
     if args.out.suffix != ".ptlog":
         print(f"note: {args.out} does not end in .ptlog")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import CommandError
+from .cli import CommandError, UsageError
 from .recordings import CaptureRun, DotLog, frame_files
 from .session import PoseLoop, SessionError
 from .track_common import Printer, add_output_options, peer_model, publish, start_server
@@ -107,6 +107,10 @@ def run(args) -> int:
     src = args.source
     if not src.exists():
         raise CommandError(f"{src}: no such dot log or capture folder")
+    if args.free_running and not src.is_dir():
+        raise UsageError(
+            "--free-running is for capture folders: a dot log holds the labels the module sent"
+        )
     try:
         source = (
             CaptureRun(src, args.daemon, free_running=args.free_running)

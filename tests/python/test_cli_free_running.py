@@ -172,6 +172,10 @@ def test_replay_of_a_labelled_dot_log_tracks_per_emitter(tmp_path, capsys):
     assert f"{MID:016x}/emitter{EMITTER}" in text and "emission 36" in text
     assert "10 frames fed with the module's timing label" in text
     assert "400 lifted dots left out" in text
+    assert cli.main(["replay", str(out), "--free-running"]) != 0
+    assert "--free-running is for capture folders" in capsys.readouterr().err
+    assert cli.main(["record", "-o", str(tmp_path / "x.ptlog"), "--free-running"]) != 0
+    assert "--free-running is for --capture folders" in capsys.readouterr().err
 
 
 def test_capture_jsonl_lock_object_becomes_the_wire_label():
