@@ -6,7 +6,7 @@ import sys
 import time
 from pathlib import Path
 
-from .cli import CommandError
+from .cli import CommandError, UsageError
 from .live import open_sources, paired_records
 from .progress import Progress
 from .recordings import CaptureRun
@@ -29,6 +29,12 @@ def register(sub) -> None:
         "--capture", type=Path, help="record a capture folder's frames instead of live modules"
     )
     p.add_argument("--daemon", type=Path, help="patterntrackd for --capture (default: build/)")
+    p.add_argument(
+        "--free-running",
+        action="store_true",
+        help="capture folders: run patterntrackd's passive lock (lock.emitters free-running), "
+        "so every frame carries its lock label (not steered: a folder's frames stay sweeping)",
+    )
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--frames", type=int, help="stop after this many dot frames")
     p.add_argument("--force", action="store_true", help="overwrite an existing dot log")
@@ -76,6 +82,11 @@ class LogWriter:
 
 
 def run(args) -> int:
+    if args.free_running and not args.capture:
+        raise UsageError(
+            "--free-running is for --capture folders: a live module runs its lock as its "
+            "own config says (lock.emitters)"
+        )
     _check_out(args.out, args.force)
     if args.out.suffix != ".ptlog":
         print(f"note: {args.out} does not end in .ptlog")
@@ -111,7 +122,7 @@ def run(args) -> int:
 
 def _record_capture(args) -> int:
     try:
-        src = CaptureRun(args.capture, args.daemon)
+        src = CaptureRun(args.capture, args.daemon, free_running=args.free_running)
     except SessionError as e:
         raise CommandError(str(e)) from e
     log = LogWriter(args.out)
