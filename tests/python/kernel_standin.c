@@ -30,28 +30,27 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/ioctl.h>
+#include <sys/stat.h>
+#include <sys/sysmacros.h>
 #include <sys/types.h>
 
-static int standin_fd = -1;
-
-static int next_open(const char *name, const char *path, int flags, mode_t mode) {
-  int (*fn)(const char *, int, ...) = (int (*)(const char *, int, ...))dlsym(RTLD_NEXT, name);
+static int next_open(const char* name, const char* path, int flags, mode_t mode) {
+  int (*fn)(const char*, int, ...) = (int (*)(const char*, int, ...))dlsym(RTLD_NEXT, name);
   return fn(path, flags, mode);
 }
 
-static int open_common(const char *name, const char *path, int flags, va_list ap) {
+static int open_common(const char* name, const char* path, int flags, va_list ap) {
   mode_t mode = 0;
   if (flags & (O_CREAT | O_TMPFILE)) mode = va_arg(ap, mode_t);
   int fd = next_open(name, path, flags, mode);
   if (fd < 0 && errno == ENOENT && path && strcmp(path, "/dev/udmabuf") == 0 &&
       getenv("PATTERNTRACK_STANDIN_UDMABUF")) {
     fd = next_open(name, "/dev/null", O_RDWR | (flags & O_CLOEXEC), 0);
-    standin_fd = fd;
   }
   return fd;
 }
 
-int open(const char *path, int flags, ...) {
+int open(const char* path, int flags, ...) {
   va_list ap;
   va_start(ap, flags);
   int fd = open_common("open", path, flags, ap);
@@ -59,7 +58,7 @@ int open(const char *path, int flags, ...) {
   return fd;
 }
 
-int open64(const char *path, int flags, ...) {
+int open64(const char* path, int flags, ...) {
   va_list ap;
   va_start(ap, flags);
   int fd = open_common("open64", path, flags, ap);
@@ -67,15 +66,21 @@ int open64(const char *path, int flags, ...) {
   return fd;
 }
 
+/* The stand-in's udmabuf handle is /dev/null (character device 1:3), whose own
+ * driver knows no UDMABUF_CREATE; every allocator instance opens its own. */
+static int is_dev_null(int fd) {
+  struct stat st;
+  return fd >= 0 && fstat(fd, &st) == 0 && S_ISCHR(st.st_mode) && st.st_rdev == makedev(1, 3);
+}
+
 int ioctl(int fd, unsigned long request, ...) {
   va_list ap;
   va_start(ap, request);
-  void *arg = va_arg(ap, void *);
+  void* arg = va_arg(ap, void*);
   va_end(ap);
-  if (fd >= 0 && fd == standin_fd && request == UDMABUF_CREATE) {
-    const struct udmabuf_create *c = (const struct udmabuf_create *)arg;
-    return fcntl((int)c->memfd, (c->flags & UDMABUF_FLAGS_CLOEXEC) ? F_DUPFD_CLOEXEC : F_DUPFD,
-                 0);
+  if (request == UDMABUF_CREATE && is_dev_null(fd)) {
+    const struct udmabuf_create* c = (const struct udmabuf_create*)arg;
+    return fcntl((int)c->memfd, (c->flags & UDMABUF_FLAGS_CLOEXEC) ? F_DUPFD_CLOEXEC : F_DUPFD, 0);
   }
   int (*next)(int, unsigned long, ...) =
       (int (*)(int, unsigned long, ...))dlsym(RTLD_NEXT, "ioctl");
@@ -84,16 +89,16 @@ int ioctl(int fd, unsigned long request, ...) {
   return r;
 }
 
-static int is_media_sysfs_dir(const char *path) {
+static int is_media_sysfs_dir(const char* path) {
   return path && (strcmp(path, "/sys/subsystem/media/devices") == 0 ||
                   strcmp(path, "/sys/bus/media/devices") == 0 ||
                   strcmp(path, "/sys/class/media/devices") == 0);
 }
 
-DIR *opendir(const char *path) {
-  DIR *(*next)(const char *) = (DIR * (*)(const char *)) dlsym(RTLD_NEXT, "opendir");
-  DIR *dir = next(path);
-  const char *standin = getenv("PATTERNTRACK_STANDIN_MEDIA_DIR");
+DIR* opendir(const char* path) {
+  DIR* (*next)(const char*) = (DIR * (*)(const char*)) dlsym(RTLD_NEXT, "opendir");
+  DIR* dir = next(path);
+  const char* standin = getenv("PATTERNTRACK_STANDIN_MEDIA_DIR");
   if (!dir && errno == ENOENT && standin && is_media_sysfs_dir(path)) return next(standin);
   return dir;
 }
