@@ -1,8 +1,10 @@
 """Calling the PatternTrack SDK directly from a Python app.
 
 Receives a module's dot frames (wire protocol) over UDP, or reads them from a dot log
-written by `patterntrack record`, and estimates the peer's pose with
-`patterntrack.Tracker`. Poses are the peer projector's pose in the module's IR camera
+written by `patterntrack record`, and estimates each peer's pose with one
+`patterntrack.Tracker` per peer: per emitter slot, or per emitter track when the module
+labels its frames (free-running emitters; `patterntrack.links.emission_dots` picks the
+dots of one emission). Poses are the peer projector's pose in the module's IR camera
 frame (x right, y down, z forward, metres): x_ir = R @ x_projector + t.
 
     python host-tools/examples/sdk_direct.py --udp 9750      # live: module sends here
@@ -15,12 +17,14 @@ example accepts any module.
 from __future__ import annotations
 
 import argparse
+import itertools
 import socket
 from collections.abc import Iterator
 
 import numpy as np
 import patterntrack as pt
 from patterntrack import wire
+from patterntrack.links import emission_dots
 
 
 def frames_from_udp(port: int) -> Iterator[wire.DotFrame]:
@@ -52,21 +56,28 @@ def main() -> None:
     args = ap.parse_args()
 
     model = pt.PatternModel.builtin("iphone-lidar")
-    trackers: dict[tuple[int, int], pt.Tracker] = {}  # one per (module, emitter slot)
+    trackers: dict[tuple[int, str], pt.Tracker] = {}  # one per (module, peer)
     frames = frames_from_udp(args.udp) if args.udp else frames_from_log(args.log)
-    for n, f in enumerate(frames, 1):
+    for f in itertools.islice(frames, args.frames or None):
         lifted = (np.asarray(f.quality) & int(wire.DotQuality.LIFTED)) != 0
-        points = np.asarray(f.points, dtype=np.float64)[lifted]  # (N, 3) metres, IR frame
-        trk = trackers.setdefault((f.module_id, f.slot), pt.Tracker(model))
-        if len(points) >= 4:
-            est = trk.update(points, f.exposure_start_ns * 1e-9)
-            if est.ok:
-                x, y, z = est.t
-                print(f"module {f.module_id:016x} slot {f.slot} frame {f.sequence}: "
-                      f"projector at ({x:+.3f}, {y:+.3f}, {z:+.3f}) m, "
-                      f"{est.inliers} dots, rms {est.rms * 1000:.1f} mm")  # fmt: skip
-        if args.frames and n >= args.frames:
-            break
+        points = np.asarray(f.points, dtype=np.float64).reshape(-1, 3)[lifted]  # metres, IR
+        # A module locked on to free-running emitters labels its frames (f.lock): feed only
+        # the dots of one emission, keyed by its emitter track, with the module's timing
+        # label. An unlabelled frame (emitters in host slots) keeps every dot.
+        sel = emission_dots(f.lock, np.asarray(f.dot_bands)[lifted])
+        points = points[sel.keep]
+        if len(points) < 4:
+            continue
+        peer = f"slot {f.slot}" if sel.emitter is None else f"emitter {sel.emitter}"
+        key = (f.module_id, peer)
+        if key not in trackers:
+            trackers[key] = pt.Tracker(model)
+        est = trackers[key].update(points, f.exposure_start_ns * 1e-9, timing=sel.timing)
+        if est.ok:
+            x, y, z = est.t
+            print(f"module {f.module_id:016x} {peer} frame {f.sequence}: "
+                  f"projector at ({x:+.3f}, {y:+.3f}, {z:+.3f}) m, "
+                  f"{est.inliers} dots, rms {est.rms * 1000:.1f} mm")  # fmt: skip
 
 
 if __name__ == "__main__":

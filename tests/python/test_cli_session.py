@@ -187,3 +187,43 @@ def test_python_sdk_example_reads_a_dot_log(tmp_path, capsys):
                        capture_output=True, text=True, timeout=60)  # fmt: skip
     assert p.returncode == 0, p.stderr
     assert p.stdout.count("projector at") == 5
+
+
+@needs_tracker
+def test_python_sdk_example_keys_labelled_frames_by_emitter_track(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from patterntrack import wire
+
+    # A free-running module's frames: emitter 3's caught pulse lights the rows above
+    # row 200, emitter 8's the rows below; one unlabelled frame (slot 1) at the end.
+    R, _ = cv2.Rodrigues(np.array([0.05, -0.1, 0.02]))
+    px, pts = peer_dots(R, np.array([0.12, -0.03, 0.05]))
+    log = b""
+    for k in range(6):
+        lab = wire.LockLabel()
+        lab.emitter, lab.emission_index, lab.caught, lab.locked = 3, 4 * k, True, True
+        bands = [wire.LockBand(), wire.LockBand()]
+        bands[0].first_row_px, bands[0].last_row_px = 0.0, 200.0
+        bands[0].emitter, bands[0].emission_index = 3, 4 * k
+        bands[1].first_row_px, bands[1].last_row_px = 200.5, 480.0
+        bands[1].emitter, bands[1].emission_index = 8, 77
+        lab.bands = bands
+        fields = {"slot": 1, "exposure_start_ns": int(k * 33.3e6)}
+        if k < 5:
+            fields["lock"] = lab
+        log += wire.encode(MID, wire.make_dot_frame(MID, k, px, pts, **fields))
+    out = tmp_path / "free.ptlog"
+    out.write_bytes(log)
+    example = Path(__file__).resolve().parents[2] / "host-tools" / "examples" / "sdk_direct.py"
+    p = subprocess.run([sys.executable, str(example), "--log", str(out)],
+                       capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.splitlines()
+    assert len(lines) == 6 and all("projector at" in line for line in lines)
+    assert all(" emitter 3 frame " in line for line in lines[:5])
+    assert " slot 1 frame 5:" in lines[5]
+    kept = [int(line.split(" m, ")[1].split()[0]) for line in lines]
+    assert max(kept[:5]) < kept[5]  # emitter 8's band left out of the labelled frames
