@@ -181,6 +181,12 @@ def test_short_demo_end_to_end_leaves_nothing_running(tmp_path):
     assert "each module saw each peer: yes" in r.stdout
     summary = json.loads((out / "summary.json").read_text())
     assert summary["source"] == "simulator"
+    # The demo's phones obey the host's slots: two slots of 1/60 s in a 30 Hz superframe.
+    assert summary["emitters"] == "controlled-slots"
+    timing = summary["emitter_timing"]
+    assert timing["superframe_hz"] == 30 and timing["slots_per_superframe"] == 2
+    assert timing["slot_ms"] == pytest.approx(1000 / 60) and timing["pulse_ms"] > 0
+    assert "emitters: controlled-slots" in r.stdout
     assert set(summary["pairs"]) >= {"phone-A->phone-B", "phone-B->phone-A"}
     for pair in ("phone-A->phone-B", "phone-B->phone-A"):
         assert summary["pairs"][pair]["frames"] > 0

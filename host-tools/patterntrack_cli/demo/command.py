@@ -28,7 +28,7 @@ from .settings import (
     SUPERFRAME_HZ,
     SURFACE,
 )
-from .summary import bench_figures, lost_in, streaming_window, summarize
+from .summary import bench_figures, emitter_model, lost_in, streaming_window, summarize
 
 
 def register(sub) -> None:
@@ -123,7 +123,8 @@ def run(args) -> int:
             peers = [device_name(p - DEVICE_ID_BASE) for p in s.peers_seen(module_id(i))]
             print(f"  {device_name(i)}'s module captures {', '.join(peers)}")
         res = demo.track_phase(s, bench=args.bench)
-        lines, stats, latency = summarize(res, args.devices)
+        emitters = emitter_model(s)
+        lines, stats, latency = summarize(res, args.devices, emitters)
         print("\n".join(lines))
         # Both phases: the schedule phase's short-lived modules often exit before their
         # ack; the tracking phase's modules get the final schedule when first heard.
@@ -201,6 +202,7 @@ def run(args) -> int:
             "devices": args.devices,
             "seed": args.seed,
             "seconds": args.seconds,
+            **emitters,
             "schedule": {
                 "superframes_until_clean": sched["clean_after"],
                 "history": sched["history"],

@@ -1,4 +1,5 @@
-"""The summary of a run: per pair and overall errors, latency, real time and bench figures."""
+"""The summary of a run: the emitter model simulated, per pair and overall errors, latency,
+real time and bench figures."""
 
 from __future__ import annotations
 
@@ -10,9 +11,39 @@ from .scene import device_name
 from .settings import SUPERFRAME_HZ
 
 
-def summarize(result: dict, n: int) -> tuple[list[str], dict, dict | None]:
+def emitter_model(schedule) -> dict:
+    """The emitter timing the run simulated (summary.json's "emitters" and
+    "emitter_timing"). The demo's phones fire in the slots the host assigns them
+    ("controlled-slots"), which no phone can do today: real emitters free-run on their
+    own clocks (firmware ``lock.emitters = "free-running"``, docs/emitter-lock.md)."""
+    from patterntrack.sim.render import Emitter
+
+    return {
+        "emitters": "controlled-slots",
+        "emitter_timing": {
+            "superframe_hz": SUPERFRAME_HZ,
+            "slots_per_superframe": int(schedule.n_slots),
+            "slot_ms": float(schedule.slot_s * 1e3),
+            "pulse_ms": float(Emitter().pulse_s * 1e3),  # each emission, inside its slot
+        },
+    }
+
+
+def describe_emitters(model: dict) -> str:
+    """One summary line naming the emitter model of `model` (from emitter_model)."""
+    t = model["emitter_timing"]
+    return (
+        f"  emitters: {model['emitters']} (each phone fires a {t['pulse_ms']:g} ms pulse in "
+        f"its own {t['slot_ms']:.2f} ms slot, {t['slots_per_superframe']} slots per "
+        f"{t['superframe_hz']:g} Hz superframe; real phones free-run)"
+    )
+
+
+def summarize(result: dict, n: int, emitters: dict) -> tuple[list[str], dict, dict | None]:
+    """Summary lines, per-pair figures and latency of a run; emitters: emitter_model()."""
     pairs = result["pairs"]
     lines = ["", "Summary (simulated scene; figures from the simulator, not hardware):"]
+    lines.append(describe_emitters(emitters))
     lines.append(
         "  module  sees     frames  6-DOF   pos err cm (mean/median)"
         "  ang err deg (mean/median)  FPS"
