@@ -230,18 +230,28 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& measured, bool thor
   if (more_passes && opt_.relabel_radius > 0 && !search_index_) relabel_sweep(P, full);
   if (search_index_) {
     phase_sweep(P, full);
+    // The labelling that fits the frame best is what the fit tests and the ambiguity
+    // judge; the convention's labelling (the default phase, when the frame cannot
+    // tell) is the pose returned, a row shift away and costlier by up to phase_margin.
+    const RefineResult fit = full[0];
     report_phases(P, full[0], est, true, true);
+    take_best(full, fit, "best pose", est);
   } else {
     report_phases(P, full[0], est, false, false);
+    take_best(full, full[0], "best pose", est);
   }
-  take_best(full, "best pose", est);
   watch.stamp(est);
   return est;
 }
 
-void PoseEstimator::take_best(const std::vector<RefineResult>& full, const std::string& what,
-                              PoseEstimate& est) const {
-  take(full[0], what, est);
+void PoseEstimator::take_best(const std::vector<RefineResult>& full, const RefineResult& fit,
+                              const std::string& what, PoseEstimate& est) const {
+  take(fit, what, est);
+  // The returned labelling's pose, matches and cost (what a tracker refines and compares).
+  est.T_viewer_projector = full[0].T_projector_viewer.inverse();
+  est.raw_T_viewer_projector = est.T_viewer_projector;
+  est.matches = full[0].match;
+  est.cost = full[0].cost;
   if (full.size() < 2) return;
   const RefineResult& ru = full[1];
   est.has_runner_up = true;
@@ -249,7 +259,7 @@ void PoseEstimator::take_best(const std::vector<RefineResult>& full, const std::
   est.runner_up_cost = ru.cost;
   est.runner_up_inliers = ru.inliers;
   est.runner_up_matches = ru.match;
-  const double excess = static_cast<double>(full[0].match.size()) * (ru.cost - full[0].cost);
+  const double excess = static_cast<double>(fit.match.size()) * (ru.cost - fit.cost);
   est.ambiguity = std::exp(-std::max(0.0, excess) / opt_.ambiguity_scale);
   const double max_ambiguity = search_index_ ? opt_.lattice_max_ambiguity : opt_.max_ambiguity;
   if (est.ok && max_ambiguity < 1.0 && est.ambiguity >= max_ambiguity) {
@@ -277,7 +287,7 @@ PoseEstimate PoseEstimator::relabellings_of(const Eigen::Matrix3Xd& measured,
     if (full.empty())
       est.reason = "the pose explains too few dots to relabel";
     else
-      take_best(full, "best relabelling", est);
+      take_best(full, full[0], "best relabelling", est);
   }
   watch.stamp(est);
   return est;
@@ -339,6 +349,20 @@ RefineResult PoseEstimator::refine_phase_shift(const Eigen::Matrix3Xd& P, const 
   return refine_pose(index_, P, T, opt_.refine);
 }
 
+void PoseEstimator::take_best_phase_labelling(const Eigen::Matrix3Xd& P, RefineResult& r) const {
+  const auto screen = screen_phase_shifts(P, r);
+  double own = 0.0;
+  for (const auto& [cost, k] : screen)
+    if (k < 0) own = cost;
+  int refined = 0;
+  for (const auto& [cost, k] : screen) {
+    if (k < 0 || cost >= own || refined >= opt_.relabel_refine) break;
+    ++refined;
+    RefineResult f = refine_phase_shift(P, r, k);
+    if (f.ok && f.cost < r.cost) r = std::move(f);
+  }
+}
+
 void PoseEstimator::phase_sweep(const Eigen::Matrix3Xd& P, std::vector<RefineResult>& full) const {
   if (full.empty()) return;
   // Each result takes its best phase labelling: a shift that explains the frame better
@@ -346,24 +370,26 @@ void PoseEstimator::phase_sweep(const Eigen::Matrix3Xd& P, std::vector<RefineRes
   // the sphere map's distortion) replaces it. Every result, not only the best: with
   // the phases free, the roll twin of a one-phase frame fits nearly as well as the
   // truth, and only the truth's own labelling fits exactly: the best's twin joins.
+  const RefineResult first = full[0];
   if (index_.has_twin()) {
-    RefineResult tw = refine_twin(index_, P, full[0], opt_.refine);
+    RefineResult tw = refine_twin(index_, P, first, opt_.refine);
     if (tw.ok) add_distinct(full, std::move(tw));
   }
-  for (RefineResult& r : full) {
-    const auto screen = screen_phase_shifts(P, r);
-    double own = 0.0;
-    for (const auto& [cost, k] : screen)
-      if (k < 0) own = cost;
-    int refined = 0;
-    for (const auto& [cost, k] : screen) {
-      if (k < 0 || cost >= own || refined >= opt_.relabel_refine) break;
-      ++refined;
-      RefineResult f = refine_phase_shift(P, r, k);
-      if (f.ok && f.cost < r.cost) r = std::move(f);
+  for (RefineResult& r : full) take_best_phase_labelling(P, r);
+  sort_by_cost(full);
+  // A new best (a phase labelling or the twin beat the first) has its own twin, in its
+  // best phase labelling, compete too: when the search found the twin of a one-phase
+  // frame first, the first's twin is the truth only up to a phase shift, and that
+  // shift's twin is the truth's labelling.
+  if (index_.has_twin() && !same_pose(full[0].T_projector_viewer, first.T_projector_viewer,
+                                      opt_.distinct_position, opt_.distinct_angle)) {
+    RefineResult tw = refine_twin(index_, P, full[0], opt_.refine);
+    if (tw.ok) {
+      take_best_phase_labelling(P, tw);
+      add_distinct(full, std::move(tw));
+      sort_by_cost(full);
     }
   }
-  sort_by_cost(full);
   // Other results that are the best moved by a phase shift are not alternatives to it.
   const RefineResult& b = full[0];
   std::vector<RefineResult> kept{b};

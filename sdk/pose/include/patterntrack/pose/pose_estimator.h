@@ -254,9 +254,11 @@ class PoseEstimator {
                                    const SearchEffort& effort, PoseEstimate& est,
                                    StopPoll& poll) const;
   void add_distinct(std::vector<RefineResult>& full, RefineResult f) const;
-  // take() of full[0] and the runner-up full[1] (full sorted by cost, not empty).
-  void take_best(const std::vector<RefineResult>& full, const std::string& what,
-                 PoseEstimate& est) const;
+  // take() of `fit` (the best labelling: the fit tests, inliers, rms, inlier_cost),
+  // the pose, matches and cost of full[0] (fit, or its convention's phase labelling)
+  // and the runner-up full[1] (full sorted by cost, not empty); ambiguity from fit.
+  void take_best(const std::vector<RefineResult>& full, const RefineResult& fit,
+                 const std::string& what, PoseEstimate& est) const;
   // Validates the points (throws on NaN or inf) and sets est.matches; false, with the
   // reason, when there are too few or too many dots to search.
   bool admit(const Eigen::Matrix3Xd& points, PoseEstimate& est) const;
@@ -283,6 +285,9 @@ class PoseEstimator {
   // b relabelled by phase shift k, LM on those labels, then refined.
   RefineResult refine_phase_shift(const Eigen::Matrix3Xd& points, const RefineResult& b,
                                   int k) const;
+  // r replaced by its phase shift that refines cheaper, among the relabel_refine
+  // shifts that screen below r's own labelling.
+  void take_best_phase_labelling(const Eigen::Matrix3Xd& points, RefineResult& r) const;
   // The best's phase shifts refined when screened within relabel_margin, into `full`.
   void phase_sweep(const Eigen::Matrix3Xd& points, std::vector<RefineResult>& full) const;
   // Fills matched_phases, and (report) phase_shifts and possible_phases of est, whose
