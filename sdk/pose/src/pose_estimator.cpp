@@ -354,9 +354,12 @@ void PoseEstimator::take_best_phase_labelling(const Eigen::Matrix3Xd& P, RefineR
   double own = 0.0;
   for (const auto& [cost, k] : screen)
     if (k < 0) own = cost;
+  // The screen is one Gauss-Newton step: a row shift turns the pose by 1-4 deg, so a
+  // shift that refines far below r can screen a little above it (by ~10 sigma^2).
   int refined = 0;
   for (const auto& [cost, k] : screen) {
-    if (k < 0 || cost >= own || refined >= opt_.relabel_refine) break;
+    if (cost > own + opt_.relabel_margin || refined >= opt_.relabel_refine) break;
+    if (k < 0) continue;
     ++refined;
     RefineResult f = refine_phase_shift(P, r, k);
     if (f.ok && f.cost < r.cost) r = std::move(f);

@@ -117,9 +117,10 @@ struct EstimatorOptions {
   double min_inlier_fraction = 0.5;  // ... and this share of all dots
   double max_rms = 0.22;             // pitch units: inlier RMS of an accepted pose
   double max_inlier_cost = 5.0;      // sigma^2 per matched dot of an accepted pose
-  // ... for a model of several phases: one phase's frame fits the whole lattice's
-  // labels at 6-7 sigma^2 per dot (the phases' sphere-map distortion), and its
-  // lattice_max_rms test stays the main one.
+  // ... for a model of several phases, judged on the labelling that fits best (a
+  // right one-phase frame: median 1.4, 99.9th percentile 4.9 on the study bench,
+  // simulated); the convention's row-shifted labelling it returns costs up to
+  // phase_margin more per dot. Its lattice_max_rms test stays the main one.
   double lattice_max_inlier_cost = 10.0;
   double max_ambiguity = 0.5;  // an estimate this ambiguous or more is not ok (1: never)
   // ... for a model of several phases, where a one-phase frame's roll twin fits nearly
