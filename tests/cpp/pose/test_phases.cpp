@@ -127,3 +127,27 @@ TEST(Phases, TheWholeLatticeIsFound) {
   EXPECT_GE(t.good, t.tried / 2) << t.good << "/" << t.tried;
   EXPECT_GE(t.exact, t.tried / 2) << t.exact << "/" << t.tried;
 }
+
+// A frame of a phase other than the default one is returned in the default phase's
+// labelling (a row shift: the convention), but judged on the labelling it fits: its
+// per-dot fit cost is that of a right pose (~2 sigma^2), not the shifted one's (6-7).
+TEST(Phases, AnotherPhaseIsJudgedOnTheLabellingItFits) {
+  std::mt19937 rng(77);
+  const SceneOptions o;
+  std::vector<double> fit;
+  int shown_default = 0;
+  for (int k = 0; k < 12; ++k) {
+    const Scene s = scene_of({0}, rng, o);
+    const PoseEstimate e = estimator().estimate(s.points);
+    if (!e.ok || pos_err(e.T_viewer_projector, s.T_viewer_projector) > 0.1 ||
+        ang_err(e.T_viewer_projector, s.T_viewer_projector) > 5 * M_PI / 180)
+      continue;
+    fit.push_back(e.inlier_cost);
+    shown_default += std::binary_search(e.matched_phases.begin(), e.matched_phases.end(),
+                                        estimator().preferred_phase());
+  }
+  ASSERT_GE(fit.size(), 9u);
+  std::sort(fit.begin(), fit.end());
+  EXPECT_LT(fit[fit.size() / 2], 3.0);
+  EXPECT_GE(shown_default, static_cast<int>(fit.size()) / 2);  // the convention was applied
+}
