@@ -173,6 +173,9 @@ struct PoseEstimate {
   bool ok = false;
   std::string reason;        // why ok is false; empty when ok
   Rigid T_viewer_projector;  // x_viewer = R x_projector + t, metres
+  // A model of several phases: inliers, rms and inlier_cost (and the ambiguity) are
+  // those of the labelling that fits best; cost, the pose and matches those of the
+  // labelling returned (the default phase's, when the frame cannot tell).
   int inliers = 0;
   double rms = 0.0;          // radians, inlier ray-angle RMS
   double cost = 0.0;         // refined cost, sigma^2 per dot (see pose_refiner.h)
