@@ -117,9 +117,10 @@ struct EstimatorOptions {
   double min_inlier_fraction = 0.5;  // ... and this share of all dots
   double max_rms = 0.22;             // pitch units: inlier RMS of an accepted pose
   double max_inlier_cost = 5.0;      // sigma^2 per matched dot of an accepted pose
-  // ... for a model of several phases: one phase's frame fits the whole lattice's
-  // labels at 6-7 sigma^2 per dot (the phases' sphere-map distortion), and its
-  // lattice_max_rms test stays the main one.
+  // ... for a model of several phases, judged on the labelling that fits best (a
+  // right one-phase frame: median 1.4, 99.9th percentile 4.9 on the study bench,
+  // simulated); the convention's row-shifted labelling it returns costs up to
+  // phase_margin more per dot. Its lattice_max_rms test stays the main one.
   double lattice_max_inlier_cost = 10.0;
   double max_ambiguity = 0.5;  // an estimate this ambiguous or more is not ok (1: never)
   // ... for a model of several phases, where a one-phase frame's roll twin fits nearly
@@ -172,6 +173,9 @@ struct PoseEstimate {
   bool ok = false;
   std::string reason;        // why ok is false; empty when ok
   Rigid T_viewer_projector;  // x_viewer = R x_projector + t, metres
+  // A model of several phases: inliers, rms and inlier_cost (and the ambiguity) are
+  // those of the labelling that fits best; cost, the pose and matches those of the
+  // labelling returned (the default phase's, when the frame cannot tell).
   int inliers = 0;
   double rms = 0.0;          // radians, inlier ray-angle RMS
   double cost = 0.0;         // refined cost, sigma^2 per dot (see pose_refiner.h)
@@ -254,9 +258,11 @@ class PoseEstimator {
                                    const SearchEffort& effort, PoseEstimate& est,
                                    StopPoll& poll) const;
   void add_distinct(std::vector<RefineResult>& full, RefineResult f) const;
-  // take() of full[0] and the runner-up full[1] (full sorted by cost, not empty).
-  void take_best(const std::vector<RefineResult>& full, const std::string& what,
-                 PoseEstimate& est) const;
+  // take() of `fit` (the best labelling: the fit tests, inliers, rms, inlier_cost),
+  // the pose, matches and cost of full[0] (fit, or its convention's phase labelling)
+  // and the runner-up full[1] (full sorted by cost, not empty); ambiguity from fit.
+  void take_best(const std::vector<RefineResult>& full, const RefineResult& fit,
+                 const std::string& what, PoseEstimate& est) const;
   // Validates the points (throws on NaN or inf) and sets est.matches; false, with the
   // reason, when there are too few or too many dots to search.
   bool admit(const Eigen::Matrix3Xd& points, PoseEstimate& est) const;
@@ -283,6 +289,9 @@ class PoseEstimator {
   // b relabelled by phase shift k, LM on those labels, then refined.
   RefineResult refine_phase_shift(const Eigen::Matrix3Xd& points, const RefineResult& b,
                                   int k) const;
+  // r replaced by its phase shift that refines cheaper, among the relabel_refine
+  // shifts that screen below r's own labelling.
+  void take_best_phase_labelling(const Eigen::Matrix3Xd& points, RefineResult& r) const;
   // The best's phase shifts refined when screened within relabel_margin, into `full`.
   void phase_sweep(const Eigen::Matrix3Xd& points, std::vector<RefineResult>& full) const;
   // Fills matched_phases, and (report) phase_shifts and possible_phases of est, whose
