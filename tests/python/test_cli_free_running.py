@@ -5,9 +5,7 @@ logs and capture-folder runs keep the labels."""
 
 from __future__ import annotations
 
-import json
 import socket
-import threading
 import time
 
 import numpy as np
@@ -20,8 +18,7 @@ from patterntrack_cli.record import LogWriter
 from patterntrack_cli.recordings import DotLog, _wire_frame
 from patterntrack_cli.session import PoseLoop, frame_dots
 from patterntrack_cli.track_common import peer_model
-from test_cli_session import MID, free_port, paired_module
-from websockets.sync.client import connect
+from test_cli_session import MID, collect_ws_messages, free_port, paired_module
 
 needs_tracker = pytest.mark.skipif(not hasattr(pt, "Tracker"), reason="SDK Tracker not built")
 RealTracker = getattr(pt, "Tracker", None)
@@ -235,19 +232,7 @@ def test_track_serves_the_emitter_track_and_emission_index(capsys):
     mod = labelling_module(port)
     got: list = []
 
-    def client():
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:
-            try:
-                with connect(f"ws://127.0.0.1:{ws_port}", open_timeout=1) as ws:
-                    while len(got) < 4:
-                        got.append(json.loads(ws.recv(timeout=10)))
-                    return
-            except (OSError, TimeoutError):
-                time.sleep(0.1)
-
-    th = threading.Thread(target=client, daemon=True)
-    th.start()
+    th = collect_ws_messages(ws_port, got, 4)
     try:
         rc = cli.main(["track", "--no-phone", "--duration", "3", "--port", str(ws_port),
                        "--print-rate", "0"])  # fmt: skip

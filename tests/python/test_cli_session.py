@@ -37,6 +37,26 @@ def free_port(kind=socket.SOCK_DGRAM) -> int:
     return port
 
 
+def collect_ws_messages(ws_port: int, got: list, count: int) -> threading.Thread:
+    """Starts a thread that connects to the pose server on `ws_port` (retrying for up
+    to 20 s while it starts) and appends its first `count` JSON messages to `got`."""
+
+    def client():
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            try:
+                with connect(f"ws://127.0.0.1:{ws_port}", open_timeout=1) as ws:
+                    while len(got) < count:
+                        got.append(json.loads(ws.recv(timeout=10)))
+                    return
+            except (OSError, TimeoutError):
+                time.sleep(0.1)
+
+    th = threading.Thread(target=client, daemon=True)
+    th.start()
+    return th
+
+
 def paired_module(port: int, T_phone_ir=None) -> UdpFakeModule:
     rec = {"module_id": f"{MID:016x}", "link": f"udp://127.0.0.1:{port}", "key": KEY.hex(),
            "phone": "iphone-13-pro", "key_id": "test", "verified": True}  # fmt: skip
@@ -112,19 +132,7 @@ def test_track_serves_poses_in_the_phone_world(tmp_path, capsys):
     phone = SimulatedPhone("127.0.0.1", phone_port, t_world_phone=t_wp)
     got: list = []
 
-    def client():
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:
-            try:
-                with connect(f"ws://127.0.0.1:{ws_port}", open_timeout=1) as ws:
-                    while len(got) < 6:
-                        got.append(json.loads(ws.recv(timeout=10)))
-                    return
-            except (OSError, TimeoutError):
-                time.sleep(0.1)
-
-    th = threading.Thread(target=client, daemon=True)
-    th.start()
+    th = collect_ws_messages(ws_port, got, 6)
     try:
         rc = cli.main(["track", "--duration", "4", "--port", str(ws_port),
                        "--phone-port", str(phone_port), "--print-rate", "0"])  # fmt: skip

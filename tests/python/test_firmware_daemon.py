@@ -356,16 +356,8 @@ def test_free_running_lock_labels_capture_folder_frames(daemon, folder, tmp_path
     cfg = tmp_path / "lock.json"
     cfg.write_text(json.dumps({"lock": {"emitters": "free-running"}}))
     out = tmp_path / "dots.jsonl"
-    r = run(
-        daemon,
-        "--source",
-        f"file:{folder}",
-        "--link",
-        f"jsonl:{out}",
-        "--once",
-        "--config",
-        str(cfg),
-    )
+    r = run(daemon, "--source", f"file:{folder}", "--link", f"jsonl:{out}", "--once",
+            "--config", str(cfg))  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "labels only" in r.stderr
     frames = [j for j in read_jsonl(out) if j["type"] == "dot_frame"]
@@ -378,16 +370,8 @@ def test_free_running_lock_labels_capture_folder_frames(daemon, folder, tmp_path
     bad.write_text(
         json.dumps({"slot_clock": {"mode": "phase_lock"}, "lock": {"emitters": "free-running"}})
     )
-    r = run(
-        daemon,
-        "--source",
-        f"file:{folder}",
-        "--link",
-        f"jsonl:{out}",
-        "--once",
-        "--config",
-        str(bad),
-    )
+    r = run(daemon, "--source", f"file:{folder}", "--link", f"jsonl:{out}", "--once",
+            "--config", str(bad))  # fmt: skip
     assert r.returncode == 2 and "slot_clock.mode" in r.stderr
 
 

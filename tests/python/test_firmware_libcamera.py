@@ -171,6 +171,14 @@ def test_camera_errors_are_clear_and_do_not_crash(daemon, standin, scene, tmp_pa
         assert want in err
 
 
+def start_bars_once(daemon, scene, tmp_path, env):
+    """Runs the daemon once on the virtual bars camera under `env`: (exit code, stderr)."""
+    folder, cwd = scene
+    cfg = str(config(tmp_path, folder))
+    args = ["--source", f"libcamera:{BARS_CAMERA}", "--link", "-", "--config", cfg, "--once"]
+    return run_daemon(daemon, cwd, env, args, 30)
+
+
 MEDIA_SYSFS = ("/sys/subsystem/media/devices", "/sys/bus/media/devices", "/sys/class/media/devices")
 
 
@@ -179,15 +187,7 @@ def test_without_the_media_standin_the_manager_cannot_start(daemon, standin, sce
     devices from sysfs, and a kernel without the media subsystem has no such folder."""
     if any(Path(p).is_dir() for p in MEDIA_SYSFS):
         pytest.skip("this machine has the media subsystem's sysfs folder: no stand-in needed")
-    folder, cwd = scene
-    cfg = str(config(tmp_path, folder))
-    rc, err = run_daemon(
-        daemon,
-        cwd,
-        camera_env(standin, media=False),
-        ["--source", f"libcamera:{BARS_CAMERA}", "--link", "-", "--config", cfg, "--once"],
-        30,
-    )
+    rc, err = start_bars_once(daemon, scene, tmp_path, camera_env(standin, media=False))
     assert rc == 1, err
     assert "No valid sysfs media device directory" in err
 
@@ -197,15 +197,7 @@ def test_without_the_udmabuf_standin_buffers_cannot_be_allocated(daemon, standin
     udmabuf here) libcamera cannot allocate the virtual camera's buffers."""
     if Path("/dev/udmabuf").exists() or Path("/dev/dma_heap").exists():
         pytest.skip("this machine has udmabuf or a dma-heap: no stand-in needed")
-    folder, cwd = scene
-    cfg = str(config(tmp_path, folder))
-    rc, err = run_daemon(
-        daemon,
-        cwd,
-        camera_env(standin, udmabuf=False),
-        ["--source", f"libcamera:{BARS_CAMERA}", "--link", "-", "--config", cfg, "--once"],
-        30,
-    )
+    rc, err = start_bars_once(daemon, scene, tmp_path, camera_env(standin, udmabuf=False))
     assert rc == 1, err
     assert "cannot allocate camera buffers" in err
 
