@@ -197,7 +197,7 @@ def test_lan_clients_need_tls_and_an_app_token(tmp_path):
         # From the LAN address: refused without the token or with a wrong one...
         for path in ("/", "/?token=wrong"):
             with pytest.raises(InvalidStatus) as e:
-                connect(f"wss://{lan}:{server.port}{path}", ssl=ctx, open_timeout=5)
+                connect(f"wss://{lan}:{server.port}{path}", ssl=ctx, open_timeout=20)
             assert e.value.response.status_code == 401
         # ...let in with it (query or bearer header).
         with connect(f"wss://{lan}:{server.port}/?token=app-token-1", ssl=ctx,

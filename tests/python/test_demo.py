@@ -8,6 +8,7 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -144,6 +145,17 @@ def test_host_takes_dot_frames_off_its_socket_and_counts_bad_datagrams():
 def test_host_counts_every_datagram_its_full_socket_dropped(monkeypatch):
     # A receive buffer of a few datagrams and a burst far beyond it: each datagram
     # sent is either taken or counted as dropped by the kernel, none vanishes.
+    # The host's receive thread is held until the burst is sent, so the buffer fills
+    # however fast the machine drains it.
+    from patterntrack.links.udp import UdpLink
+
+    burst_sent = threading.Event()
+    read_units = UdpLink.read_units
+
+    def held_read_units(self, timeout):
+        return read_units(self, timeout) if burst_sent.wait(timeout) else []
+
+    monkeypatch.setattr(UdpLink, "read_units", held_read_units)
     monkeypatch.setattr(demo, "HOST_RCVBUF_BYTES", 4096)
     host = demo.Host(2, {})
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -152,6 +164,7 @@ def test_host_counts_every_datagram_its_full_socket_dropped(monkeypatch):
         data = [_dot_frame_datagram(0x77, seq) for seq in range(sent)]
         for d in data:
             tx.sendto(d, ("127.0.0.1", host.port))
+        burst_sent.set()
         time.sleep(0.2)  # the buffer empties; the next datagram carries the drop count
         tx.sendto(_dot_frame_datagram(0x77, sent), ("127.0.0.1", host.port))
         sent += 1
