@@ -5,6 +5,7 @@ The phone's AR app sends one JSON object per UDP datagram to the host (default p
 
     {"type": "phone", "version": 1,
      "phone": "iphone-13-pro",                  # device model (patterns/devices.json)
+     "name": "alice",                           # optional: this phone in the room
      "timestamp": 1765545600.123,               # Unix time (s) of the AR frame
      "T_world_phone": {"R": [[...], [...], [...]], "t": [x, y, z]},
      "plane": {"n": [nx, ny, nz], "d": d},       # optional: surface n . x = d
@@ -18,6 +19,13 @@ maps phone-camera points into the AR world (x_world = R x_phone + t, metres), wi
 the world's axes turned the same way. `plane` is in the phone camera frame; `depth`
 gives z along the phone camera's optical axis (a plane is fitted to it when no plane
 is sent). Malformed datagrams are counted and ignored.
+
+Several phones may stream to one host, each with its own `name` (unique in the
+room; a message without one is named after its device model). The observer (the
+phone whose module this host reads) is the one named by `track --phone-name`, else
+the first phone heard; every other phone's poses let the host tell which emitter
+track is which phone (`patterntrack.peer_identity`: the track whose pose moves the
+way a phone's own stream does is that phone).
 
 With the pairing's T_phone_ir the host turns the surface into the module IR camera
 frame (for lifting dots to 3D) and places peers in the AR world.
@@ -42,13 +50,14 @@ class PhoneStreamError(ValueError):
 
 @dataclass
 class PhoneState:
-    phone: str
+    phone: str  # device model
     timestamp: float
     R_world_phone: np.ndarray
     t_world_phone: np.ndarray
     plane_n: np.ndarray | None  # phone camera frame, unit
     plane_d: float | None  # metres
     received: float  # host time.monotonic() of arrival
+    name: str = ""  # the phone in the room (its device model when it sends none)
 
     def plane_in(self, R_phone_ir: np.ndarray, t_phone_ir: np.ndarray):
         """The surface n . x = d in the IR camera frame, or None when unknown."""
@@ -129,16 +138,23 @@ def parse(data: bytes, received: float | None = None) -> PhoneState:
         ts = float(msg.get("timestamp", time.time()))
     except (TypeError, ValueError):
         raise PhoneStreamError("timestamp is not a number") from None
+    model = str(msg.get("phone", ""))
+    name = msg.get("name", model or "phone")
+    if not isinstance(name, str) or not 0 < len(name) <= 64:
+        raise PhoneStreamError("name must be a string of 1 to 64 characters")
     return PhoneState(
-        str(msg.get("phone", "")), ts, R, t, n, d,
-        time.monotonic() if received is None else received,
-    )  # fmt: skip
+        model, ts, R, t, n, d, time.monotonic() if received is None else received, name
+    )
 
 
 class PhoneStream:
-    """Listens for phone datagrams in a background thread; `latest` is the newest state."""
+    """Listens for phone datagrams in a background thread. `latest` is the observer's
+    newest state (the phone named `observer`, else the first phone heard); `on_state`,
+    when set, is called (from the listening thread) with every phone's state."""
 
-    def __init__(self, host: str = "0.0.0.0", port: int = DEFAULT_PORT):
+    def __init__(
+        self, host: str = "0.0.0.0", port: int = DEFAULT_PORT, observer: str | None = None
+    ):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((host, port))
@@ -151,6 +167,9 @@ class PhoneStream:
         self.port = self.sock.getsockname()[1]
         self.sock.settimeout(0.2)
         self.latest: PhoneState | None = None
+        self.observer = observer
+        self.names: set[str] = set()  # every phone heard
+        self.on_state = None
         self.received = 0
         self.rejected = 0
         self.last_error = ""
@@ -174,8 +193,14 @@ class PhoneStream:
                 self.last_error = str(e)
                 continue
             with self._lock:
-                self.latest = state
+                if self.observer is None:
+                    self.observer = state.name
+                if state.name == self.observer:
+                    self.latest = state
+                self.names.add(state.name)
                 self.received += 1
+            if self.on_state is not None:
+                self.on_state(state)
 
     def wait(self, timeout: float) -> PhoneState | None:
         end = time.monotonic() + timeout
@@ -195,6 +220,7 @@ def phone_message(
     t_world_phone: np.ndarray,
     plane: tuple[np.ndarray, float] | None,
     timestamp: float | None = None,
+    name: str | None = None,
 ) -> bytes:
     msg = {
         "type": "phone",
@@ -206,6 +232,8 @@ def phone_message(
             "t": np.asarray(t_world_phone).tolist(),
         },
     }
+    if name is not None:
+        msg["name"] = name
     if plane is not None:
         msg["plane"] = {"n": np.asarray(plane[0]).tolist(), "d": float(plane[1])}
     return json.dumps(msg).encode()

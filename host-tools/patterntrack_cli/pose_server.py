@@ -21,7 +21,8 @@ new pose as it is estimated:
      "inliers": 121, "rms": 0.0021,    # matched dots, residual metres
      "emitter_track": 3,               # only from a module locked on to free-running
      "emission_index": 901,            #   emitters: its emitter track and emission
-     "dots_left_out": 12}              #   index, and dots of other bands not used
+     "dots_left_out": 12,              #   index, and dots of other bands not used
+     "phone": "alice"}                 # once told: the paired phone this track is
     {"type": "lost", "peer": "...", "timestamp": ...}   # the peer was not found
 
 Every pose names its frame: "phone_world" once the host has this phone's world pose
@@ -30,7 +31,8 @@ session's world, with the OpenCV axes above; see host-tools/examples for Unity a
 WebXR axes), else "module_ir" (the module's IR camera frame). The hello's `frame` is
 that of the latest pose ("module_ir" before the first). A free-running module's peers
 are named "<module>/emitter<track>" (the module's emitter track), a controlled one's
-"<module>/slot<slot>". Messages from clients are
+"<module>/slot<slot>"; a free-running peer's pose carries `phone` once its motion
+matches that phone's own stream (`patterntrack.peer_identity`). Messages from clients are
 ignored except {"type": "ping"}, answered with {"type": "pong"}.
 
 Plain HTTP GET requests (no WebSocket upgrade) to `/` and `/pose_client.mjs` get the
@@ -129,6 +131,7 @@ def pose_message(
     emitter_track: int | None = None,
     emission_index: int | None = None,
     dots_left_out: int = 0,
+    phone: str | None = None,
 ) -> dict:
     msg = {
         "type": "pose",
@@ -146,6 +149,8 @@ def pose_message(
         msg["emitter_track"] = int(emitter_track)
         msg["emission_index"] = int(emission_index) if emission_index is not None else None
         msg["dots_left_out"] = int(dots_left_out)
+    if phone is not None:
+        msg["phone"] = phone
     return msg
 
 

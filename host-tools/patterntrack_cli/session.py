@@ -22,6 +22,8 @@ AR world: T_world_device = T_world_phone T_phone_ir T_ir_device.
 
 from __future__ import annotations
 
+import math
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -123,6 +125,7 @@ class PeerPose:
     emitter_track: int | None = None  # the module's emitter track (free-running), else None
     emission_index: int | None = None  # that emitter's emission the dots came from
     dots_left_out: int = 0  # lifted dots of the frame from other bands / emissions
+    phone: str | None = None  # the paired phone this emitter track is, once told
 
 
 @dataclass
@@ -210,3 +213,40 @@ class PoseLoop:
             f"timing label; {self.split_frames} frames held dots of other bands or "
             f"emissions, {self.dots_left_out} lifted dots left out of the poses"
         )
+
+
+class PhoneNames:
+    """Names a free-running module's emitter tracks after the phones they are
+    (`patterntrack.peer_identity`): feed every phone's streamed pose with `add_phone`
+    and let `name` label each world-frame pose; a track is re-judged at most every
+    `every_s` seconds. A name is kept through stretches too still to tell apart and
+    dropped once no phone moves like the track."""
+
+    def __init__(self, every_s: float = 0.5) -> None:
+        from patterntrack.peer_identity import PeerIdentifier
+
+        self.identifier = PeerIdentifier()
+        self.every_s = every_s
+        self._judged: dict[str, tuple[float, str | None]] = {}
+        self._lock = threading.Lock()  # phone poses arrive on the stream's thread
+
+    def add_phone(self, name: str, t: float, T_world_phone: np.ndarray) -> None:
+        with self._lock:
+            self.identifier.add_phone(name, t, T_world_phone)
+
+    def name(self, pose: PeerPose) -> str | None:
+        if pose.frame != "phone_world" or pose.emitter_track is None:
+            return None  # only world poses of emitter tracks can be compared
+        with self._lock:
+            self.identifier.add_track(pose.peer, pose.t, pose.T)
+        last_t, phone = self._judged.get(pose.peer, (-math.inf, None))
+        if pose.t - last_t >= self.every_s:
+            with self._lock:
+                answer = self.identifier.identify(pose.peer)
+            if answer.phone is not None:
+                phone = answer.phone
+            elif answer.mean_cost > self.identifier.params.max_mean_cost:
+                phone = None  # no phone moves like this track (NaN: not judged, kept)
+            self._judged[pose.peer] = (pose.t, phone)
+        pose.phone = phone
+        return phone

@@ -10,7 +10,7 @@ from .cli import CommandError
 from .live import open_sources, paired_records
 from .module_link import LinkError
 from .phone_stream import DEFAULT_PORT, PhoneStream, PhoneStreamError
-from .session import PoseLoop, SessionError, live_dots, se3
+from .session import PhoneNames, PoseLoop, SessionError, live_dots, se3
 from .track_common import (
     Printer,
     add_output_options,
@@ -37,6 +37,11 @@ def register(sub) -> None:
         type=int,
         default=DEFAULT_PORT,
         help=f"UDP port the phone's AR app streams to (default {DEFAULT_PORT})",
+    )
+    p.add_argument(
+        "--phone-name",
+        help="this module's phone on the phone stream (default: the first phone heard); "
+        "the other phones' streams tell which emitter track is which phone",
     )
     p.add_argument("--no-phone", action="store_true", help="do not listen for the phone stream")
     p.add_argument("--duration", type=float, help="stop after this many seconds (default: Ctrl-C)")
@@ -65,11 +70,15 @@ def run(args) -> int:
         if r.get("T_phone_ir"):
             T_phone_ir[int(r["module_id"], 16)] = se3(r["T_phone_ir"]["R"], r["T_phone_ir"]["t"])
     phone = None
+    names = PhoneNames()
     if not args.no_phone:
         try:
-            phone = PhoneStream("0.0.0.0", args.phone_port)
+            phone = PhoneStream("0.0.0.0", args.phone_port, observer=args.phone_name)
         except PhoneStreamError as e:
             raise CommandError(str(e)) from e
+        phone.on_state = lambda st: names.add_phone(
+            st.name, st.received, se3(st.R_world_phone, st.t_world_phone)
+        )
     sources = open_sources(recs, args.link)
     server = None if args.no_serve else start_server(args)
     loop = PoseLoop(model, T_dp, T_phone_ir)
@@ -120,6 +129,7 @@ def run(args) -> int:
                     pose = loop.update(dots, T_wp)
                     if pose is None:
                         continue
+                    names.name(pose)
                     show(pose)
                     publish(server, pose, pose.t + mono_to_unix)
             if not warned and time.monotonic() - start > 5 and not any(s.heard for s in sources):

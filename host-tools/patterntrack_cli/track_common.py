@@ -135,6 +135,8 @@ class Printer:
             emission = f"  emission {p.emission_index}"
             if p.dots_left_out:
                 emission += f" ({p.dots_left_out} dots of other bands left out)"
+            if p.phone is not None:
+                emission += f"  phone {p.phone}"
         self.stream.write(
             f"{p.peer:<26} t={p.t:14.3f}  pos ({x:+.3f}, {y:+.3f}, {z:+.3f}) m  "
             f"rot {ang:6.1f} deg  dots {p.inliers:3d}  quality {p.quality:.2f}  "
@@ -159,5 +161,6 @@ def publish(server: PoseServer | None, p: PeerPose, timestamp: float) -> None:
                 p.emitter_track,
                 p.emission_index,
                 p.dots_left_out,
+                p.phone,
             )  # fmt: skip
         )

@@ -300,3 +300,31 @@ def test_pose_page_in_headless_chromium(tmp_path):
     # The page converted the pose to WebXR axes (y and z flipped) and named its frame.
     assert 'data-peer="00000000c0ffee01/slot1"' in dom, dom[-2000:]
     assert "<td>module_ir</td>" in dom and "0.250, 0.500, -1.500" in dom
+
+
+def test_phone_stream_keeps_the_observer_apart_from_other_phones():
+    stream = ps.PhoneStream("127.0.0.1", 0, observer="bob")
+    heard = []
+    stream.on_state = heard.append
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for name in ("alice", "bob", "carol"):
+            tx.sendto(ps.phone_message("iphone-13-pro", np.eye(3), np.zeros(3), None,
+                                       name=name), ("127.0.0.1", stream.port))  # fmt: skip
+        bad = ps.phone_message("iphone-13-pro", np.eye(3), np.zeros(3), None, name="")
+        tx.sendto(bad, ("127.0.0.1", stream.port))
+        deadline = time.monotonic() + 5
+        while len(heard) + stream.rejected < 4 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert stream.latest is not None and stream.latest.name == "bob"
+        assert [s.name for s in heard] == ["alice", "bob", "carol"]
+        assert stream.names == {"alice", "bob", "carol"} and stream.rejected == 1
+        assert "name must be" in stream.last_error
+    finally:
+        tx.close()
+        stream.close()
+
+
+def test_a_message_without_a_name_is_named_after_its_device_model():
+    state = ps.parse(ps.phone_message("iphone-15-pro", np.eye(3), np.zeros(3), None))
+    assert state.name == "iphone-15-pro" and state.phone == "iphone-15-pro"
