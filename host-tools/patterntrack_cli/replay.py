@@ -130,18 +130,16 @@ def run(args) -> int:
         for dots in source:
             if pacer is not None:
                 pacer.wait(dots.t)
-            pose = loop.update(dots)
-            if pose is None:
-                continue
-            show(pose)
-            publish(server, pose, time.time())
-            # The daemon numbers a folder's frames in order (bad ones too): the
-            # sequence is the frame's index in the folder. The truth names peers by
-            # slot, which a free-running module's frames do not use.
-            peers = truth.get(dots.sequence, {}) if truth is not None else {}
-            if pose.emitter_track is None and dots.slot in peers:
-                d = pose.T_ir_projector[:3, 3] - peers[dots.slot][:3, 3]
-                errs.append(float(np.linalg.norm(d)))
+            for pose in loop.update(dots):
+                show(pose)
+                publish(server, pose, time.time())
+                # The daemon numbers a folder's frames in order (bad ones too): the
+                # sequence is the frame's index in the folder. The truth names peers by
+                # slot, which a free-running module's frames do not use.
+                peers = truth.get(dots.sequence, {}) if truth is not None else {}
+                if pose.emitter_track is None and dots.slot in peers:
+                    d = pose.T_ir_projector[:3, 3] - peers[dots.slot][:3, 3]
+                    errs.append(float(np.linalg.norm(d)))
     except SessionError as e:
         raise CommandError(str(e)) from e
     finally:

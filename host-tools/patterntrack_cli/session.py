@@ -12,8 +12,9 @@ free-running emitters labels its frames instead (wire version 2, `frame.lock`): 
 slot means nothing, so its frames are keyed by emitter track, only the dots of one
 emission are fed (`patterntrack.links.emission_dots`: the other bands' dots are left
 out and counted) and a caught frame's (emitter track, emission index) goes to the
-Tracker as its `timing`, which resolves the absolute phase (docs/phases.md). A pose
-estimate is the
+Tracker as its `timing`, which resolves the absolute phase (docs/phases.md). When two
+tracked peers' pulses fall in one exposure, the frame's dots are split between their
+tracks (`patterntrack.collision`) and each gets a pose. A pose estimate is the
 peer projector's pose in the module's IR camera frame (T_ir_projector); the loop
 turns it into the peer *device* pose (T_ir_device = T_ir_projector T_device_projector^-1)
 and, when the phone's world pose and the pairing's T_phone_ir are known, into the
@@ -30,11 +31,14 @@ from pathlib import Path
 
 import numpy as np
 from patterntrack import wire
+from patterntrack.collision import split_between_tracks
 from patterntrack.links.emission import emission_dots
+from patterntrack.rigid_motion import interpolate_pose
 
 from .module_link import module_hex
 
 REPO = Path(__file__).resolve().parents[2]
+PRIOR_MAX_AGE_S = 0.5  # a track's last pose predicts its dots for this long (s)
 
 
 class SessionError(Exception):
@@ -144,6 +148,8 @@ class PoseLoop:
     split_frames: int = 0  # labelled frames fed with dots of other emissions left out
     dots_left_out: int = 0  # lifted dots those frames did not feed to a pose
     timed_frames: int = 0  # frames fed with the module's timing label
+    collision_frames: int = 0  # frames whose dots were split between two or more tracks
+    last: dict = field(default_factory=dict)  # key -> its last two (T_ir_projector, time s)
 
     def _tracker(self, key):
         import patterntrack as pt
@@ -161,31 +167,82 @@ class PoseLoop:
         self.misses += 1
         self.reasons[why] = self.reasons.get(why, 0) + 1
 
-    def update(self, dots: Dots, T_world_phone: np.ndarray | None = None) -> PeerPose | None:
+    def update(self, dots: Dots, T_world_phone: np.ndarray | None = None) -> list[PeerPose]:
+        """The poses one frame gives: one (its emission's peer), none, or one per track
+        when another tracked peer's pattern shares the frame (a collision: each track
+        gets the dots it explains, `patterntrack.collision`)."""
         self.frames += 1
         bands = dots.bands if dots.bands is not None else np.full(len(dots.points), -1)
         sel = emission_dots(dots.lock, bands)
-        if sel.why:
+        keep = sel.keep
+        if sel.why and sel.emitter is not None and dots.lock is not None:
+            # The caught pulse lies in a band of several: split it among the tracks.
+            target = (sel.emitter, sel.emission_index)
+            several = [
+                i for i, b in enumerate(dots.lock.bands) if (b.emitter, b.emission_index) == target
+            ]
+            keep = np.isin(bands, several)
+        elif sel.why:
             self._miss(sel.why)
-            return None
-        if sel.left_out:
-            self.split_frames += 1
-            self.dots_left_out += sel.left_out
-        points = dots.points[sel.keep]
-        if len(points) < 4:
-            self._miss("fewer than 4 lifted dots" + (" in one emission" if sel.left_out else ""))
-            return None
+            return []
+        points = dots.points[keep]
+        left_out = int(len(keep) - keep.sum())
         if sel.emitter is None:
-            key, peer = (dots.module_id, "slot", dots.slot), f"slot{dots.slot}"
+            key = (dots.module_id, "slot", dots.slot)
         else:
-            key, peer = (dots.module_id, "emitter", sel.emitter), f"emitter{sel.emitter}"
+            key = (dots.module_id, "emitter", sel.emitter)
+        shares = {key: np.ones(len(points), bool)}
+        priors = self._priors(dots.module_id, dots.t) if sel.emitter is not None else {}
+        if len(points) and any(k != key for k in priors):
+            masks = split_between_tracks(points, priors, self.model)
+            if any(k != key for k in masks):  # another tracked peer's dots are here
+                self.collision_frames += 1
+                claimed = np.any(list(masks.values()), axis=0)
+                shares = {**masks, key: masks.get(key, ~claimed)}
+        if sel.why and len(shares) == 1:
+            self._miss(sel.why)
+            return []
+        if left_out:
+            self.split_frames += 1
+            self.dots_left_out += left_out
         if sel.timing is not None:
             self.timed_frames += 1
-        est = self._tracker(key).update(points, dots.t, timing=sel.timing)
+        poses = []
+        for k, mask in shares.items():
+            timing = sel.timing if k == key else None
+            index = sel.emission_index if k == key else None
+            pose = self._pose(k, points[mask], dots, timing, index, T_world_phone)
+            if pose is not None:
+                pose.dots_left_out = left_out + int(len(mask) - mask.sum())
+                poses.append(pose)
+        return poses
+
+    def _priors(self, module_id: int, t: float) -> dict:
+        """(R, t) at time t of this module's emitter tracks posed within PRIOR_MAX_AGE_S,
+        at the constant velocity of their last two poses."""
+        priors = {}
+        for k, history in self.last.items():
+            T1, t1 = history[-1]
+            if k[0] != module_id or not 0 <= t - t1 <= PRIOR_MAX_AGE_S:
+                continue
+            T = T1
+            if len(history) == 2 and 0 < t1 - history[0][1] <= PRIOR_MAX_AGE_S:
+                T0, t0 = history[0]
+                T = interpolate_pose(T0, T1, (t - t0) / (t1 - t0))
+            priors[k] = (T[:3, :3], T[:3, 3])
+        return priors
+
+    def _pose(self, key, points, dots: Dots, timing, index, T_world_phone) -> PeerPose | None:
+        if len(points) < 4:
+            part = " in one emission" if len(points) < len(dots.points) else ""
+            self._miss("fewer than 4 lifted dots" + part)
+            return None
+        est = self._tracker(key).update(points, dots.t, timing=timing)
         if not est.ok:
             self._miss(str(getattr(est, "reason", "no pose")))
             return None
         self.poses += 1
+        self.last[key] = [*self.last.get(key, [])[-1:], (se3(est.R, est.t), dots.t)]
         T_ir_device = se3(est.R, est.t) @ np.linalg.inv(self.T_device_projector)
         frame = "module_ir"
         T = T_ir_device
@@ -198,10 +255,11 @@ class PoseLoop:
         amb = float(getattr(est, "ambiguity", 0.0))
         share = inl / max(1, len(points))
         quality = float(np.clip(share * (1.0 - 0.5 * np.clip(amb, 0, 1)), 0, 1))
+        emitter = key[2] if key[1] == "emitter" else None
+        peer = f"{key[1]}{key[2]}"
         return PeerPose(
             f"{module_hex(dots.module_id)}/{peer}", module_hex(dots.module_id), dots.t, T,
-            frame, inl, rms, quality, se3(est.R, est.t), sel.emitter, sel.emission_index,
-            sel.left_out,
+            frame, inl, rms, quality, se3(est.R, est.t), emitter, index,
         )  # fmt: skip
 
     def describe_split(self) -> str:
@@ -211,7 +269,9 @@ class PoseLoop:
         return (
             f"  free-running emitters: {self.timed_frames} frames fed with the module's "
             f"timing label; {self.split_frames} frames held dots of other bands or "
-            f"emissions, {self.dots_left_out} lifted dots left out of the poses"
+            f"emissions, {self.dots_left_out} lifted dots left out of the poses; "
+            f"{self.collision_frames} frames held two tracked peers' patterns, split "
+            "between their tracks"
         )
 
 

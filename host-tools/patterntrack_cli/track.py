@@ -126,12 +126,10 @@ def run(args) -> int:
                         announced.add(dots.module_id)
                         print(f"module {dots.module_id:016x}: free-running emitters (lock "
                               "labels): one tracker per emitter track")  # fmt: skip
-                    pose = loop.update(dots, T_wp)
-                    if pose is None:
-                        continue
-                    names.name(pose)
-                    show(pose)
-                    publish(server, pose, pose.t + mono_to_unix)
+                    for pose in loop.update(dots, T_wp):
+                        names.name(pose)
+                        show(pose)
+                        publish(server, pose, pose.t + mono_to_unix)
             if not warned and time.monotonic() - start > 5 and not any(s.heard for s in sources):
                 print("no paired module heard for 5 s: is it powered and sending to this host? "
                       "(`patterntrack pair --scan`)")  # fmt: skip

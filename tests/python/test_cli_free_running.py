@@ -92,7 +92,7 @@ def test_labelled_frame_reaches_the_tracker_with_its_timing_and_one_band(monkeyp
     poses = []
     for seq in range(8):
         f = wire.decode(wire.encode(MID, labelled_frame(seq, px, pts))).payload
-        poses.append(loop.update(frame_dots(f, f.exposure_start_ns * 1e-9)))
+        poses += loop.update(frame_dots(f, f.exposure_start_ns * 1e-9))
     assert list(loop.trackers) == [(MID, "emitter", EMITTER)]  # not (module, slot)
     calls = loop.trackers[(MID, "emitter", EMITTER)].calls
     n_peer = int((px[:, 1] < PEER_ROWS).sum())
@@ -110,7 +110,7 @@ def test_caught_in_a_band_of_several_emissions_is_not_posed(monkeypatch):
     (px, pts), _ = peer_frame_data()
     loop = spy_loop(monkeypatch)
     f = labelled_frame(0, px, pts, several=True)
-    assert loop.update(frame_dots(f, 0.0)) is None
+    assert loop.update(frame_dots(f, 0.0)) == []
     assert loop.trackers == {} and loop.misses == 1
     assert any("several" in why for why in loop.reasons)
     assert loop.split_frames == 0 and loop.describe_split() == ""
@@ -122,7 +122,7 @@ def test_unlabelled_frames_are_keyed_by_slot_without_timing(monkeypatch):
     loop = spy_loop(monkeypatch)
     for seq in range(3):
         f = wire.make_dot_frame(MID, seq, px, pts, slot=2, exposure_start_ns=seq * 33_333_333)
-        p = loop.update(frame_dots(f, f.exposure_start_ns * 1e-9))
+        [p] = loop.update(frame_dots(f, f.exposure_start_ns * 1e-9))
     assert list(loop.trackers) == [(MID, "slot", 2)]
     assert loop.trackers[(MID, "slot", 2)].calls == [(len(px), None)] * 3
     assert p is not None and p.peer.endswith("/slot2") and p.emitter_track is None
@@ -266,3 +266,57 @@ def test_capture_folder_run_with_the_passive_lock_labels_frames(tmp_path, capsys
     # Not steered: sweeping (emitter 0), yet every frame's bands are labelled.
     assert all(d.lock is not None and d.lock.emitter == 0 for d in frames)
     assert all(len(d.lock.bands) >= 1 and (d.bands >= 0).any() for d in frames)
+
+
+def _turn(axis, angle: float) -> np.ndarray:
+    k = np.asarray(axis, float) / np.linalg.norm(axis)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+
+
+def one_band_frame(seq: int, px, pts, emitter: int) -> wire.DotFrame:
+    """All dots in one band, labelled as the caught emission of `emitter`: what a rolling
+    shutter shows when two phones' pulses coincide (same rows, one band)."""
+    lab = wire.LockLabel()
+    lab.emitter, lab.emission_index = emitter, seq
+    lab.caught = lab.locked = True
+    lab.bands = [band(float(px[:, 1].min()), float(px[:, 1].max()), emitter, seq)]
+    return wire.make_dot_frame(
+        MID, seq, px, pts, slot=1, exposure_start_ns=int(seq * 33_333_333),
+        width_px=640, height_px=360, lock=lab,
+    )  # fmt: skip
+
+
+@needs_tracker
+def test_two_peers_in_one_exposure_are_split_between_their_tracks():
+    from fake_module import peer_dots
+
+    model, T_dp = peer_model("iphone-13-pro")
+    loop = PoseLoop(model, T_dp)
+    truth = {
+        EMITTER: (_turn([1, 0.2, 0], 0.3), np.array([-0.3, 0.0, 0.0])),
+        OTHER: (_turn([0.2, 1, 0], -0.3), np.array([0.35, 0.05, 0.1])),
+    }
+    dots = {e: peer_dots(R, t) for e, (R, t) in truth.items()}
+    seq = 0
+    for _ in range(6):  # each peer alone, frames interleaved: two tracks
+        for e, (px, pts) in dots.items():
+            f = wire.decode(wire.encode(MID, one_band_frame(seq, px, pts, e))).payload
+            loop.update(frame_dots(f, seq / 30))
+            seq += 1
+    assert set(loop.last) == {(MID, "emitter", EMITTER), (MID, "emitter", OTHER)}
+    assert loop.collision_frames == 0  # frames of one peer are not split
+    mixed_px = np.vstack([dots[EMITTER][0], dots[OTHER][0]])
+    mixed_pts = np.vstack([dots[EMITTER][1], dots[OTHER][1]])
+    f = wire.decode(wire.encode(MID, one_band_frame(seq, mixed_px, mixed_pts, EMITTER))).payload
+    poses = loop.update(frame_dots(f, seq / 30))
+    assert loop.collision_frames == 1
+    assert sorted(p.emitter_track for p in poses) == sorted([EMITTER, OTHER])
+    for p in poses:
+        R, t = truth[p.emitter_track]
+        assert np.linalg.norm(p.T_ir_projector[:3, 3] - t) < 0.02
+        assert p.dots_left_out == len(dots[EMITTER if p.emitter_track == OTHER else OTHER][0])
+    caught = next(p for p in poses if p.emitter_track == EMITTER)
+    assert caught.emission_index == seq  # the other track's pose has no emission index
+    assert next(p for p in poses if p.emitter_track == OTHER).emission_index is None
+    assert "1 frames held two tracked peers' patterns" in loop.describe_split()

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from patterntrack.peer_identity import IdentityParams, PeerIdentifier, interpolate_pose
+from patterntrack.peer_identity import IdentityParams, PeerIdentifier
+from patterntrack.rigid_motion import interpolate_pose
 
 FPS = 30.0  # module dot frames, Hz
 STREAM_HZ = 10.0  # phone pose stream, Hz

@@ -32,6 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .rigid_motion import interpolate_pose, rotation_angle
+
 
 @dataclass(frozen=True)
 class IdentityParams:
@@ -57,42 +59,6 @@ class Identity:
     mean_cost: float  # mean normalised cost per motion of the best phone (~2 when right)
     margin: float  # summed cost by which the runner-up loses (inf: no runner-up)
     reason: str  # why no phone ("" when named)
-
-
-def _rotation_angle(R: np.ndarray) -> float:
-    return math.acos(float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
-
-
-def _log_rotation(R: np.ndarray) -> np.ndarray:
-    """Axis times angle (rad) of a rotation matrix."""
-    angle = _rotation_angle(R)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if angle < 1e-9:
-        return 0.5 * w
-    if math.pi - angle < 1e-6:  # half turn: axis from the symmetric part
-        axis = np.sqrt(np.clip((np.diag(R) + 1.0) / 2.0, 0.0, None))
-        k = int(np.argmax(axis))
-        axis *= np.sign(np.where(np.arange(3) == k, 1.0, R[k] + R[:, k]))
-        return angle * axis / np.linalg.norm(axis)
-    return angle / (2.0 * math.sin(angle)) * w
-
-
-def _exp_rotation(v: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(v))
-    if angle < 1e-12:
-        return np.eye(3)
-    k = v / angle
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
-
-
-def interpolate_pose(T0: np.ndarray, T1: np.ndarray, s: float) -> np.ndarray:
-    """The pose a fraction s in [0, 1] of the way from T0 to T1 (geodesic rotation,
-    linear translation)."""
-    T = np.eye(4)
-    T[:3, :3] = T0[:3, :3] @ _exp_rotation(s * _log_rotation(T0[:3, :3].T @ T1[:3, :3]))
-    T[:3, 3] = (1.0 - s) * T0[:3, 3] + s * T1[:3, 3]
-    return T
 
 
 def _relative(Ti: np.ndarray, Tj: np.ndarray) -> np.ndarray:
@@ -191,7 +157,7 @@ class PeerIdentifier:
             if Pi is None or Pj is None:
                 continue
             M_obs, M_p = _relative(Ti, Tj), _relative(Pi, Pj)
-            rot = _rotation_angle(M_obs[:3, :3].T @ M_p[:3, :3])
+            rot = rotation_angle(M_obs[:3, :3].T @ M_p[:3, :3])
             length = float(np.linalg.norm(M_p[:3, 3]))
             sigma_t = p.sigma_trans_m + p.sigma_trans_share * length
             trans = float(np.linalg.norm(M_obs[:3, 3] - M_p[:3, 3]))
@@ -243,6 +209,6 @@ class PeerIdentifier:
             if phone.at(ti, p.max_gap_s) is None or phone.at(tj, p.max_gap_s) is None:
                 continue
             M_obs = _relative(Ti, Tj)
-            total += (_rotation_angle(M_obs[:3, :3]) / p.sigma_rot_rad) ** 2
+            total += (rotation_angle(M_obs[:3, :3]) / p.sigma_rot_rad) ** 2
             total += (float(np.linalg.norm(M_obs[:3, 3])) / p.sigma_trans_m) ** 2
         return total
