@@ -1,7 +1,8 @@
 // Phase benchmark (simulator): yield and median CPU time of the single-frame search
 // with the whole-lattice model on synthetic frames of each single emission phase,
 // each two-phase mix and the whole lattice; and the one-phase model on its own phase
-// as the reference. A frame is good within 10 cm and 5 deg. Exact model rays, noise
+// as the reference. A frame is good within 10 cm and 5 deg (also printed: within 10 cm
+// and 0.6 deg, the whole lattice's target). Exact model rays, noise
 // and outliers as synthetic_scene.h. Usage: pt_phase_bench [frames] [seed]; the
 // pattern directory is $PT_PATTERNS_DIR or the build's.
 #include <algorithm>
@@ -24,7 +25,7 @@ void run(const PatternModel& lattice, const PoseEstimator& est, const std::set<i
          int frames, unsigned seed, const char* label) {
   std::mt19937 rng(seed);
   std::vector<double> cpu;
-  int good = 0;
+  int good = 0, fine = 0;
   while (static_cast<int>(cpu.size()) < frames) {
     const auto s = pt::pose::testing::make_scene(lattice, rng);
     std::vector<int> keep;
@@ -36,15 +37,18 @@ void run(const PatternModel& lattice, const PoseEstimator& est, const std::set<i
       P.col(static_cast<Eigen::Index>(k)) = s.points.col(keep[k]);
     const auto e = est.estimate(P);
     cpu.push_back(e.cpu_time_s);
-    good += e.ok && (e.T_viewer_projector.t - s.T_viewer_projector.t).norm() < 0.1 &&
-            pt::pose::rotation_angle_between(e.T_viewer_projector.R, s.T_viewer_projector.R) <
-                5 * M_PI / 180;
+    const bool near = e.ok && (e.T_viewer_projector.t - s.T_viewer_projector.t).norm() < 0.1;
+    const double angle =
+        pt::pose::rotation_angle_between(e.T_viewer_projector.R, s.T_viewer_projector.R);
+    good += near && angle < 5 * M_PI / 180;
+    fine += near && angle < 0.6 * M_PI / 180;
   }
   std::sort(cpu.begin(), cpu.end());
   std::string name;
   for (const int p : phases) name += (name.empty() ? "" : "+") + std::to_string(p);
-  std::printf("%-12s phases %-8s yield %5.1f %%  median CPU %7.2f ms\n", label, name.c_str(),
-              100.0 * good / frames, 1e3 * cpu[cpu.size() / 2]);
+  std::printf("%-12s phases %-8s yield %5.1f %% (0.6 deg: %5.1f %%)  median CPU %7.2f ms\n", label,
+              name.c_str(), 100.0 * good / frames, 100.0 * fine / frames,
+              1e3 * cpu[cpu.size() / 2]);
 }
 
 }  // namespace

@@ -1,5 +1,6 @@
 #include "patterntrack/pose/candidate_squares.h"
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
@@ -112,7 +113,119 @@ std::vector<std::array<int, 4>> find_squares(const Eigen::Matrix3Xd& P,
   return out;
 }
 
+// Dot i's six nearest neighbours as lattice vectors ordered by angle about the local
+// surface normal, in `ring` (metres, viewer frame); false unless they form the whole
+// lattice's ring (see dense_lattice_squares in the header). `near` holds the dots
+// within a few spacings of i, nearest first, for the walks that follow.
+bool dense_ring(const Eigen::Matrix3Xd& P, int i, const CandidateSquareOptions& opt,
+                std::vector<std::pair<double, int>>& near, std::array<Eigen::Vector3d, 6>& ring) {
+  const int n = static_cast<int>(P.cols());
+  if (n < 7) return false;
+  near.clear();
+  for (int j = 0; j < n; ++j)
+    if (j != i) near.push_back({(P.col(j) - P.col(i)).squaredNorm(), j});
+  std::partial_sort(near.begin(), near.begin() + 6, near.end());
+  const double shortest = std::sqrt(near[0].first), longest = std::sqrt(near[5].first);
+  if (!(shortest > 0.0) || longest > opt.dense_ring_ratio * shortest) return false;
+  // Keep the dots within four ring spacings (the walks reach 2.5 of them), sorted.
+  const double reach2 = 16.0 * near[5].first;
+  near.erase(std::remove_if(near.begin() + 6, near.end(),
+                            [&](const std::pair<double, int>& d) { return d.first > reach2; }),
+             near.end());
+  std::sort(near.begin() + 6, near.end());
+  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+  std::array<Eigen::Vector3d, 6> u;
+  double mean = 0.0;
+  for (int a = 0; a < 6; ++a) {
+    u[a] = P.col(near[a].second) - P.col(i);
+    scatter += u[a] * u[a].transpose();
+    mean += u[a].norm() / 6.0;
+  }
+  const Eigen::Vector3d normal =
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(scatter).eigenvectors().col(
+          0);  // the smallest spread: across the surface
+  const Eigen::Vector3d e1 = (u[0] - normal * normal.dot(u[0])).normalized();
+  const Eigen::Vector3d e2 = normal.cross(e1);
+  std::array<std::pair<double, int>, 6> by_angle;
+  for (int a = 0; a < 6; ++a) by_angle[a] = {std::atan2(u[a].dot(e2), u[a].dot(e1)), a};
+  std::sort(by_angle.begin(), by_angle.end());
+  for (int a = 0; a < 6; ++a) ring[a] = u[by_angle[a].second];
+  // A lattice's ring is centrally symmetric, and each vector is the sum of its two
+  // neighbours on the ring (a + b between a and b).
+  const double tol = opt.dense_ring_tolerance * mean;
+  for (int a = 0; a < 6; ++a) {
+    if ((ring[(a + 3) % 6] + ring[a]).norm() > tol) return false;
+    if ((ring[(a + 1) % 6] - ring[a] - ring[(a + 2) % 6]).norm() > tol) return false;
+  }
+  return true;
+}
+
 }  // namespace
+
+std::vector<std::array<int, 4>> dense_lattice_squares(const Eigen::Matrix3Xd& P,
+                                                      const CandidateSquareOptions& opt) {
+  std::vector<std::array<int, 4>> out;
+  const int n = static_cast<int>(P.cols());
+  if (n < 16) return out;
+  const Eigen::Vector3d centroid = P.rowwise().mean();
+  std::vector<std::pair<double, int>> order(n);
+  for (int i = 0; i < n; ++i) order[i] = {(P.col(i) - centroid).squaredNorm(), i};
+  std::sort(order.begin(), order.end());
+  // The dense test: the first `probe` dots from the centre, of which dense_share must
+  // have the ring (edge dots, outliers and holes do not).
+  const int probe = std::min(n, 12);
+  int tested = 0, dense = 0;
+  std::vector<std::pair<double, int>> near;
+  std::array<Eigen::Vector3d, 6> ring;
+  std::set<std::array<int, 4>> seen;
+  for (const auto& [dist2, i] : order) {
+    (void)dist2;
+    if (out.size() >= opt.max_candidates) break;
+    if (tested == probe && dense < opt.dense_share * probe) return {};
+    if (tested >= 4 * probe) break;  // far enough from the centre
+    ++tested;
+    if (!dense_ring(P, i, opt, near, ring)) continue;
+    ++dense;
+    const double tol = opt.dense_ring_tolerance * ring[0].norm();
+    // The dot nearest to dot `from` + step among `near`, within tol of it, or -1.
+    auto walk = [&](int from, const Eigen::Vector3d& step) {
+      if (from < 0) return -1;
+      const Eigen::Vector3d target = P.col(from) + step;
+      int best = -1;
+      double bd = tol * tol;
+      for (const auto& [d2, j] : near) {
+        (void)d2;
+        const double d = (P.col(j) - target).squaredNorm();
+        if (d < bd) {
+          bd = d;
+          best = j;
+        }
+      }
+      return best;
+    };
+    for (int k = 0; k < 3; ++k) {
+      // Pairing k: a, a + b, b consecutive on the ring; the square's sides a - b and
+      // 2 (a + b), from dot i.
+      const Eigen::Vector3d& a = ring[k];
+      const Eigen::Vector3d& ab = ring[k + 1];
+      const Eigen::Vector3d& b = ring[k + 2];
+      const int c1 = walk(walk(i, a), -b);
+      const int c3 = walk(walk(i, ab), ab);
+      const int c2 = walk(walk(c1, ab), ab);
+      if (c1 < 0 || c2 < 0 || c3 < 0) continue;
+      // The far corner agrees from both sides (the lattice is locally affine).
+      if ((P.col(c2) - P.col(c3) - (P.col(c1) - P.col(i))).norm() > tol) continue;
+      std::array<int, 4> quad{i, c1, c2, c3};
+      if ((P.col(c1) - P.col(i)).cross(P.col(c3) - P.col(i)).dot(P.col(i)) < 0.0)
+        quad = {i, c3, c2, c1};
+      std::array<int, 4> key = quad;
+      std::sort(key.begin(), key.end());
+      if (seen.insert(key).second && out.size() < opt.max_candidates) out.push_back(quad);
+    }
+  }
+  if (tested < probe && dense < opt.dense_share * tested) return {};
+  return out;
+}
 
 std::vector<std::array<int, 4>> candidate_squares(const Eigen::Matrix3Xd& P,
                                                   const CandidateSquareOptions& opt) {

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <ctime>
 #include <map>
+#include <numeric>
 #include <stdexcept>
 
 #include "patterntrack/pose/hypothesis_scorer.h"
@@ -172,9 +173,39 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& measured, bool thor
     for (RefineResult& f : more) add_distinct(full, std::move(f));
     sort_by_cost(full);
   };
-  const std::vector<std::array<int, 4>> quads = candidate_squares(P, squares_options());
+  // A frame of every phase (the whole lattice) holds few squares of one phase among
+  // the many rhombi of the interleaved rows: a fast pass first tries the squares read
+  // off the lattice's neighbourhood. Unsettled (a one-phase frame stretched into the
+  // dense ring's shape, or a dense frame whose squares missed), the usual passes follow.
+  // Its answer settles the frame only when its matches show every phase: a frame of
+  // one phase, stretched, can pass the dense test, and then the usual passes compete.
+  auto every_phase = [&](const RefineResult& r) {
+    return phases_shown(r) == static_cast<int>(index_.phases().size());
+  };
+  // A frame whose rings pass only the looser dense_late_ring_ratio (a dense frame on a
+  // steep surface, or more often a frame of one phase stretched) gets the dense pass
+  // after the fast one, when that leaves it unsettled.
   std::vector<RefineResult> full;
-  if (!quads.empty()) full = search(P, quads, opt_.fast, est, poll);
+  bool dense_settled = false;
+  std::vector<std::array<int, 4>> late_dense;
+  if (search_index_) {
+    const auto dense = dense_lattice_squares(P, opt_.squares);
+    if (!dense.empty()) {
+      full = search(P, dense, opt_.dense, est, poll, true);
+      dense_settled = settled(full) && every_phase(full[0]);
+    } else if (opt_.dense_late_ring_ratio > opt_.squares.dense_ring_ratio) {
+      CandidateSquareOptions loose = opt_.squares;
+      loose.dense_ring_ratio = opt_.dense_late_ring_ratio;
+      late_dense = dense_lattice_squares(P, loose);
+    }
+  }
+  std::vector<std::array<int, 4>> quads;
+  if (!dense_settled) {
+    quads = candidate_squares(P, squares_options());
+    if (!quads.empty()) merge(full, search(P, quads, opt_.fast, est, poll));
+  }
+  if (!settled(full) && !late_dense.empty())
+    merge(full, search(P, late_dense, opt_.dense, est, poll, true));
   const bool more_passes = !settled(full) && thorough_if_unsettled;
   if (more_passes && !quads.empty()) merge(full, search(P, quads, opt_.thorough, est, poll));
   // Rescue: a frame still unexplained (often a lattice with holes from dim dots, or a
@@ -299,6 +330,16 @@ CandidateSquareOptions PoseEstimator::squares_options() const {
   return o;
 }
 
+int PoseEstimator::phases_shown(const RefineResult& r) const {
+  std::vector<int> count(index_.phases().empty() ? 0 : index_.phases().back() + 1, 0);
+  for (const int id : r.match)
+    if (id >= 0 && index_.phase(id) >= 0) ++count[index_.phase(id)];
+  const int total = std::accumulate(count.begin(), count.end(), 0);
+  const int enough = std::max(opt_.min_phase_dots, static_cast<int>(opt_.min_phase_share * total));
+  return static_cast<int>(
+      std::count_if(count.begin(), count.end(), [&](int c) { return c >= enough; }));
+}
+
 int PoseEstimator::coarse_needed(int n) const {
   // The search index holds one phase: a frame of several shows it on a share of its dots.
   const double phases = search_index_ ? static_cast<double>(index_.phases().size()) : 1.0;
@@ -317,24 +358,39 @@ std::vector<int> PoseEstimator::phase_relabel(const RefineResult& b, int k) cons
   return relabel;
 }
 
+double PoseEstimator::screened_cost(const Eigen::Matrix3Xd& P, const std::vector<int>& labels,
+                                    const Rigid& T) const {
+  const RefineOptions& ro = opt_.refine;
+  const int n = static_cast<int>(P.cols());
+  int count = 0;
+  for (const int id : labels) count += id >= 0;
+  const double lost = 0.5 * ro.cost_clip * ro.cost_clip * (n - count);
+  if (n <= opt_.screen_points) return gauss_newton_cost(index_, P, labels, T, ro) + lost;
+  // Every stride-th point stands for the stride it starts: the relabellings a screen
+  // ranks differ by whole rows or minigrids (~10 sigma^2 per dot across a gap), which
+  // a few hundred dots tell apart as well as all of them; the few it keeps are then
+  // refined on every dot.
+  const int stride = (n + opt_.screen_points - 1) / opt_.screen_points;
+  std::vector<int> sampled(labels.size(), -1);
+  int picked = 0;
+  for (int i = 0; i < n; i += stride) {
+    sampled[i] = labels[i];
+    ++picked;
+  }
+  const double scale = static_cast<double>(n) / picked;
+  return scale * gauss_newton_cost(index_, P, sampled, T, ro) + lost;
+}
+
 std::vector<std::pair<double, int>> PoseEstimator::screen_phase_shifts(
     const Eigen::Matrix3Xd& P, const RefineResult& b) const {
   std::vector<std::pair<double, int>> out;
   const auto& shifts = index_.phase_shifts();
   if (shifts.empty() || !b.ok) return out;
-  const RefineOptions& ro = opt_.refine;
-  const double clip_half = 0.5 * ro.cost_clip * ro.cost_clip;
-  const int n = static_cast<int>(P.cols());
-  auto screened = [&](const std::vector<int>& labels, const Rigid& T) {
-    int count = 0;
-    for (const int id : labels) count += id >= 0;
-    return gauss_newton_cost(index_, P, labels, T, ro) + clip_half * (n - count);
-  };
-  out.push_back({screened(b.match, b.T_projector_viewer), -1});
+  out.push_back({screened_cost(P, b.match, b.T_projector_viewer), -1});
   for (int k = 0; k < static_cast<int>(shifts.size()); ++k) {
     const std::vector<int> relabel = phase_relabel(b, k);
     const Rigid T = Rigid{shifts[k].Q, Eigen::Vector3d::Zero()} * b.T_projector_viewer;
-    out.push_back({screened(relabel, T), k});
+    out.push_back({screened_cost(P, relabel, T), k});
   }
   std::sort(out.begin(), out.end());
   return out;
@@ -504,12 +560,18 @@ PoseEstimate PoseEstimator::phase_shifted(const Eigen::Matrix3Xd& P, const PoseE
 std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
                                                 const std::vector<std::array<int, 4>>& quads,
                                                 const SearchEffort& effort, PoseEstimate& est,
-                                                StopPoll& poll) const {
+                                                StopPoll& poll, bool dense) const {
   const int n = static_cast<int>(P.cols());
   const PatternIndex& sindex = search_index();
   const double p4_gate = opt_.max_fourth_angle * sindex.pitch();
   // Coarse hypotheses come from one noisy square: far dots may miss; ask less of them.
-  const int needed0 = coarse_needed(n);
+  // A dense frame's dots sit 0.6 pitch apart: within coarse_tolerance of one phase's
+  // dots lies a third of any pose's dots, so there the whole lattice scores, tightly.
+  const PatternIndex& coarse_index = dense ? index_ : sindex;
+  const double coarse_tolerance = dense ? opt_.dense_coarse_tolerance : opt_.coarse_tolerance;
+  const int needed0 = dense ? std::max(opt_.min_inliers,
+                                       static_cast<int>(std::ceil(opt_.dense_coarse_fraction * n)))
+                            : coarse_needed(n);
   const auto& squares = sindex.squares();
   const auto& classes = sindex.square_classes();
 
@@ -530,7 +592,7 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
     ++est.hypotheses;
     if (!p4p(y, x, r) || r.fourth_angle > p4_gate) return false;
     h.T = r.T_camera_world;
-    h.score = score_hypothesis(sindex, P, order, h.T, opt_.coarse_tolerance, needed);
+    h.score = score_hypothesis(coarse_index, P, order, h.T, coarse_tolerance, needed);
     return h.score.complete;
   };
 
@@ -600,6 +662,14 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
       if (!q.ok) continue;
       if (search_index_) q = lift(P, q);  // over every model dot: all phases in the frame
       if (!q.ok) continue;
+      // In a mix or a dense frame the square is of any phase, labelled as the search
+      // index's: the lifted pose is then a row shift off, explaining the dots inside the
+      // minigrids but not across their gaps. Such a result takes its best phase
+      // labelling before it is judged settled. (Not a frame of one phase: every
+      // labelling of it fits about as well, and a high cost there means a wrong pose.)
+      if (search_index_ && q.inliers >= opt_.good_fraction * n && q.cost > opt_.settled_cost &&
+          phases_shown(q) >= 2)
+        take_best_phase_labelling(P, q);
       // In the whole lattice (dots ~0.6 pitch apart) a wrong pose still lands most dots
       // near some dot: there only a low cost shows a good fit.
       if (!search_index_ || q.cost <= opt_.settled_cost)
@@ -637,7 +707,6 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
   // (A model of several phases keeps the tight limit: there the phase sweep weighs
   // the twin and its phase labellings, and more candidates only add near-ties.)
   const int keep = matched - std::max(2, matched / (search_index_ ? 20 : 5));
-  const double clip_half = 0.5 * ro.cost_clip * ro.cost_clip;
   // Labels of b's matches after the twin (tw) and a lattice shift (dc, dr); false
   // once more dots fall off the lattice than `keep` allows.
   std::vector<int> relabel(n);
@@ -673,12 +742,11 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
         for (int i = 0; i < n; ++i)
           if (relabel[i] >= 0) C += index_.ray(relabel[i]) * index_.ray(b.match[i]).transpose();
         const Rigid T = Rigid{kabsch_rotation(C), Eigen::Vector3d::Zero()} * b.T_projector_viewer;
-        const double cost = gauss_newton_cost(index_, P, relabel, T, ro) + clip_half * (n - count);
+        const double cost = screened_cost(P, relabel, T);
         cands.push_back({cost, T, tw, dc, dr});
       }
   // Only relabellings that the screen puts near b's own screened cost are refined.
-  const double limit = gauss_newton_cost(index_, P, b.match, b.T_projector_viewer, ro) +
-                       clip_half * (n - matched) + opt_.relabel_margin;
+  const double limit = screened_cost(P, b.match, b.T_projector_viewer) + opt_.relabel_margin;
   const std::size_t k = std::min<std::size_t>(cands.size(), opt_.relabel_refine);
   std::partial_sort(cands.begin(), cands.begin() + k, cands.end(),
                     [](const Candidate& a, const Candidate& c) { return a.cost < c.cost; });

@@ -85,6 +85,22 @@ const std::vector<OptionField>& option_fields() {
        [](PoseOptions& o) -> OptionRef { return &o.estimator.thorough.quick_refine; }},
       {"thorough_full_refine", "", 0, 1000000.0, false, "thorough pass: best quick results given the full refinement",
        [](PoseOptions& o) -> OptionRef { return &o.estimator.thorough.full_refine; }},
+      {"dense_min_squares", "", 0, 1000000.0, false, "dense-lattice pass: candidate squares tried at least",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.dense.min_squares; }},
+      {"dense_max_squares", "", 1, 1000000.0, false, "dense-lattice pass: candidate squares tried at most",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.dense.max_squares; }},
+      {"dense_classes_expanded", "", 0, 1000000.0, false, "dense-lattice pass: (class, ordering) pairs expanded to every member",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.dense.classes_expanded; }},
+      {"dense_quick_refine", "", 0, 1000000.0, false, "dense-lattice pass: distinct hypotheses per square given a quick refinement",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.dense.quick_refine; }},
+      {"dense_full_refine", "", 0, 1000000.0, false, "dense-lattice pass: best quick results given the full refinement",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.dense.full_refine; }},
+      {"dense_coarse_tolerance", "pitch", 0, 1, true, "dense-lattice pass: coarse match radius against the whole lattice",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.dense_coarse_tolerance; }},
+      {"dense_coarse_fraction", "", 0, 1, false, "dense-lattice pass: share of points a coarse hypothesis must explain",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.dense_coarse_fraction; }},
+      {"dense_late_ring_ratio", "", 1, 10, false, "dense frames passing only this ring ratio: dense pass after the fast pass",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.dense_late_ring_ratio; }},
       {"rescue_min_squares", "", 0, 1e6, false, "rescue pass: candidate squares tried at least",
        [](PoseOptions& o) -> OptionRef { return &o.estimator.rescue.min_squares; }},
       {"rescue_max_squares", "", 0, 1e6, false, "rescue pass: candidate squares tried at most (0: no rescue)",
@@ -119,6 +135,8 @@ const std::vector<OptionField>& option_fields() {
        [](PoseOptions& o) -> OptionRef { return &o.estimator.relabel_refine; }},
       {"relabel_margin", "sigma^2", 0, 1000000000.0, false, "... if screened within this of the best (summed)",
        [](PoseOptions& o) -> OptionRef { return &o.estimator.relabel_margin; }},
+      {"screen_points", "", 16, 1000000.0, false, "relabellings screened on at most about this many points",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.screen_points; }},
       {"distinct_position", "m", 0, 100, false, "hypotheses closer than this ...",
        [](PoseOptions& o) -> OptionRef { return &o.estimator.distinct_position; }},
       {"distinct_angle", "rad", 0, 3.15, false, "... and this are the same solution",
@@ -137,6 +155,12 @@ const std::vector<OptionField>& option_fields() {
        [](PoseOptions& o) -> OptionRef { return &o.estimator.squares.fourth_tolerance; }},
       {"squares_planarity_tolerance", "side", 0, 10, true, "candidate squares: out of plane",
        [](PoseOptions& o) -> OptionRef { return &o.estimator.squares.planarity_tolerance; }},
+      {"squares_dense_ring_ratio", "", 1, 10, false, "dense frames: longest to shortest of a dot's six nearest neighbours",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.squares.dense_ring_ratio; }},
+      {"squares_dense_ring_tolerance", "spacing", 0, 1, true, "dense frames: ring closure and symmetry",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.squares.dense_ring_tolerance; }},
+      {"squares_dense_share", "", 0, 1, true, "dense frames: share of the dots tested from the centre with a dense ring",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.squares.dense_share; }},
       {"squares_max_candidates", "", 1, 1000000.0, false, "candidate squares found at most",
        [](PoseOptions& o) -> OptionRef { return &o.estimator.squares.max_candidates; }},
       {"surface_enabled", "", 0, 1, false, "move points onto their local surface first",
@@ -259,6 +283,8 @@ void validate(const PoseOptions& options) {
     refuse("thorough_min_squares", "must be at most thorough_max_squares");
   if (e.surface.min_neighbours > e.surface.neighbours)
     refuse("surface_min_neighbours", "must be at most surface_neighbours");
+  if (e.dense.min_squares > e.dense.max_squares)
+    refuse("dense_min_squares", "must be at most dense_max_squares");
   if (e.rescue.min_squares > e.rescue.max_squares)
     refuse("rescue_min_squares", "must be at most rescue_max_squares");
   if (e.rescue_squares.min_angle_deg >= e.rescue_squares.max_angle_deg)

@@ -3,12 +3,15 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstdlib>
+#include <vector>
 
 #include "patterntrack/pose/candidate_squares.h"
 
 using pt::pose::candidate_squares;
 using pt::pose::CandidateSquareOptions;
 using pt::pose::corner_point;
+using pt::pose::dense_lattice_squares;
 
 namespace {
 
@@ -22,7 +25,62 @@ Eigen::Matrix3Xd lattice(int hole) {
   return P;
 }
 
+// The iPhone lattice's rows on a plane 1.5 m away, 3 cm per column: row r at 0.31 r
+// columns down, even rows half a column right; only the rows r mod 4 in `phases`.
+// row_of and half_col_of get each dot's row and its position in half columns.
+Eigen::Matrix3Xd interleaved(const std::vector<int>& phases, std::vector<int>& row_of,
+                             std::vector<int>& half_col_of) {
+  std::vector<Eigen::Vector3d> pts;
+  row_of.clear();
+  half_col_of.clear();
+  for (int r = 0; r < 24; ++r) {
+    if (std::find(phases.begin(), phases.end(), r % 4) == phases.end()) continue;
+    for (int c = 0; c < 10; ++c) {
+      const int half = 2 * c + (r % 2 == 0 ? 1 : 0);
+      pts.emplace_back(0.03 * (0.5 * half - 5.0), 0.03 * 0.31 * (r - 12), 1.5);
+      row_of.push_back(r);
+      half_col_of.push_back(half);
+    }
+  }
+  Eigen::Matrix3Xd P(3, static_cast<Eigen::Index>(pts.size()));
+  for (std::size_t i = 0; i < pts.size(); ++i) P.col(static_cast<Eigen::Index>(i)) = pts[i];
+  return P;
+}
+
 }  // namespace
+
+TEST(CandidateSquares, DenseFramesGiveSquaresOfOnePhase) {
+  std::vector<int> row, half;
+  const Eigen::Matrix3Xd P = interleaved({0, 1, 2, 3}, row, half);
+  const auto quads = dense_lattice_squares(P);
+  ASSERT_FALSE(quads.empty());
+  int phase_squares = 0, first_seed = 0;
+  for (std::size_t k = 0; k < quads.size(); ++k) {
+    const auto& q = quads[k];
+    std::array<int, 4> key = q;
+    std::sort(key.begin(), key.end());
+    ASSERT_TRUE(std::adjacent_find(key.begin(), key.end()) == key.end());  // four dots
+    // A square of one phase: corners 0 and 2 four rows and two half columns apart,
+    // every corner in the same phase (row mod 4).
+    bool one_phase = true;
+    for (const int c : q) one_phase = one_phase && row[c] % 4 == row[q[0]] % 4;
+    const bool square =
+        one_phase && std::abs(row[q[2]] - row[q[0]]) == 4 && std::abs(half[q[2]] - half[q[0]]) == 2;
+    phase_squares += square;
+    first_seed += square && k < 3;
+  }
+  // One of the three ring pairings of each dot is the phase's square (the centre dot's
+  // among the first three).
+  EXPECT_EQ(first_seed, 1);
+  EXPECT_GE(phase_squares * 4, static_cast<int>(quads.size()));
+}
+
+TEST(CandidateSquares, FramesOfOneOrTwoPhasesAreNotDense) {
+  std::vector<int> row, half;
+  EXPECT_TRUE(dense_lattice_squares(interleaved({2}, row, half)).empty());
+  EXPECT_TRUE(dense_lattice_squares(interleaved({0, 1}, row, half)).empty());
+  EXPECT_TRUE(dense_lattice_squares(interleaved({0, 2}, row, half)).empty());
+}
 
 TEST(CandidateSquares, CompleteSquaresHaveFourDots) {
   const auto quads = candidate_squares(lattice(14));

@@ -119,13 +119,12 @@ TEST(Phases, MixesAreFound) {
   }
 }
 
-// The whole lattice: few frames, as each full search takes ~0.25 s (seconds under the
-// sanitizers); the phase bench measures its yield.
+// The whole lattice: its squares of one phase read off the dense neighbourhood (the
+// phase bench measures ~98 % within 10 cm / 5 deg).
 TEST(Phases, TheWholeLatticeIsFound) {
-  const Tally t = run({0, 1, 2, 3}, 6, 68);
-  // At least half (the phase bench measures ~72 % within 10 cm / 5 deg).
-  EXPECT_GE(t.good, t.tried / 2) << t.good << "/" << t.tried;
-  EXPECT_GE(t.exact, t.tried / 2) << t.exact << "/" << t.tried;
+  const Tally t = run({0, 1, 2, 3}, 16, 68);
+  EXPECT_GE(t.good, t.tried * 85 / 100) << t.good << "/" << t.tried;
+  EXPECT_GE(t.exact, t.tried * 85 / 100) << t.exact << "/" << t.tried;
 }
 
 // A frame of a phase other than the default one is returned in the default phase's

@@ -38,6 +38,14 @@ struct CandidateSquareOptions {
   double mixed_centre_tolerance = 0.18;  // ... rejecting a dot this near the centre
   std::size_t max_candidates = 64;
   bool missing_corner = false;  // only squares with their fourth corner missing (above)
+  // Dense frames (dense_lattice_squares below): a dot's six nearest neighbours form the
+  // whole lattice's ring when the longest is at most dense_ring_ratio times the
+  // shortest and opposite and adjacent vectors close within dense_ring_tolerance of
+  // their mean length; a frame is dense when dense_share of the dots tested from the
+  // centre have such a ring.
+  double dense_ring_ratio = 1.45;
+  double dense_ring_tolerance = 0.35;
+  double dense_share = 0.5;
 };
 
 // Corner k of a candidate: the point, or for a missing fourth corner (quad[2] = -1)
@@ -47,6 +55,21 @@ inline Eigen::Vector3d corner_point(const Eigen::Matrix3Xd& points, const std::a
   if (quad[k] >= 0) return points.col(quad[k]);
   return points.col(quad[1]) + points.col(quad[3]) - points.col(quad[0]);
 }
+
+// Squares of one emission phase read off a dense frame (every phase lit: the whole
+// lattice). There the phases interleave into one lattice with basis a, b (0.5 pitch
+// across, one row down either way), whose six nearest neighbours of a dot, a, a + b,
+// b and their opposites, are almost equally far (0.59 and 0.62 pitch). Among them the
+// phase's own square is spanned by a - b (one column, 1 pitch) and 2 (a + b) (four
+// rows, 1.24 pitch), reached by walking the ring's steps from the dot. Which ring
+// vector is a + b (the column) cannot be told locally once the surface stretches the
+// pattern by 5 %, so each dot with a dense ring gives three squares, one per choice;
+// the search's fourth-corner gate and scoring reject the two wrong ones. Ordered from
+// the cloud's centre outwards, wound like candidate_squares(), at most max_candidates;
+// empty when the frame is not dense (see dense_share), as a frame of one phase or a
+// mix of two has no such ring.
+std::vector<std::array<int, 4>> dense_lattice_squares(const Eigen::Matrix3Xd& points,
+                                                      const CandidateSquareOptions& opt = {});
 
 // points: 3 x N. Returns corner index quadruples.
 std::vector<std::array<int, 4>> candidate_squares(const Eigen::Matrix3Xd& points,

@@ -138,13 +138,32 @@ struct EstimatorOptions {
   // frame unsettled (see good_fraction, settled_cost), and both answers compete.
   SearchEffort fast{1, 8, 0, 2, 1};
   SearchEffort thorough{3, 32, 10, 10, 3};
+  // The fast pass over a dense frame's lattice squares (dense_lattice_squares): a third
+  // of them are right (one per ring pairing), and a frame showing most of the pattern
+  // rarely has its square in the minigrid the class representative assumes, so the
+  // best pairs are expanded to every member.
+  SearchEffort dense{1, 12, 4, 2, 1};
+  // ... whose coarse hypotheses are scored against the whole lattice (the dots of a
+  // dense frame sit 0.6 pitch apart, so coarse_tolerance would match any pose to a
+  // third of them): within this radius (a random pose lands ~10 % of the dots, a right
+  // one ~70 %, simulated) on at least this share of the dots.
+  double dense_coarse_tolerance = 0.1;  // pitch units
+  double dense_coarse_fraction = 0.25;
+  // Rings that pass only this looser ratio (squares.dense_ring_ratio is the first
+  // test) have the dense pass run after the fast pass, when that leaves the frame
+  // unsettled: a surface at 50-60 deg to the emitter stretches the lattice by 1.5-2, and
+  // stretched as much a frame of one phase can show a ring as regular.
+  double dense_late_ring_ratio = 1.8;
   // A frame both leave unexplained gets a rescue pass over the further squares that
   // rescue_squares' wider tests accept (steep views, squares beside holes).
   SearchEffort rescue{0, 64, 10, 10, 3};
   CandidateSquareOptions rescue_squares = wide_square_options();
   // ... and, in turn with those, the corners whose fourth dot is missing (holes).
   CandidateSquareOptions rescue_corners = missing_corner_options();
-  int relabel_radius = 4;        // sweep: twin x lattice shifts up to this many dots
+  int relabel_radius = 4;  // sweep: twin x lattice shifts up to this many dots
+  // Relabellings (the sweep's, the phase shifts') are screened on at most about this
+  // many points, evenly strided through a larger frame (a mix, the whole lattice).
+  int screen_points = 160;
   int relabel_refine = 3;        // ... best screened relabellings refined from scratch,
   double relabel_margin = 20.0;  // ... if screened within this of the best (sigma^2 summed)
   // Phase shifts screened within this of the best (sigma^2 per dot) explain the
@@ -252,11 +271,12 @@ class PoseEstimator {
   // the best few refined from scratch join `full`, which ends sorted by cost.
   void relabel_sweep(const Eigen::Matrix3Xd& points, std::vector<RefineResult>& full) const;
   // One search pass over the candidate squares at `effort`: refined results, distinct
-  // poses, sorted by cost (counts go to est.squares_tried and est.hypotheses).
+  // poses, sorted by cost (counts go to est.squares_tried and est.hypotheses). dense:
+  // the squares are a dense frame's (dense_lattice_squares), scored as dense_coarse_*.
   std::vector<RefineResult> search(const Eigen::Matrix3Xd& points,
                                    const std::vector<std::array<int, 4>>& quads,
-                                   const SearchEffort& effort, PoseEstimate& est,
-                                   StopPoll& poll) const;
+                                   const SearchEffort& effort, PoseEstimate& est, StopPoll& poll,
+                                   bool dense = false) const;
   void add_distinct(std::vector<RefineResult>& full, RefineResult f) const;
   // take() of `fit` (the best labelling: the fit tests, inliers, rms, inlier_cost),
   // the pose, matches and cost of full[0] (fit, or its convention's phase labelling)
@@ -276,7 +296,9 @@ class PoseEstimator {
   // Fills est from a refined result and accepts it (ok) or says why not; `what` names
   // the result in the reason ("best pose", "refined prior", "twin").
   void take(const RefineResult& r, const std::string& what, PoseEstimate& est) const;
-  int coarse_needed(int n) const;                  // dots a coarse hypothesis must explain
+  int coarse_needed(int n) const;  // dots a coarse hypothesis must explain
+  // Emission phases holding a fair share of r's matches (min_phase_dots, min_phase_share).
+  int phases_shown(const RefineResult& r) const;
   CandidateSquareOptions squares_options() const;  // opt_.squares, for mixes when multi-phase
   // A search-index result as a result over all model dots (refined against them).
   RefineResult lift(const Eigen::Matrix3Xd& points, const RefineResult& q) const;
@@ -284,6 +306,11 @@ class PoseEstimator {
   // -1 for b itself), sorted by cost; empty for a model of one phase.
   std::vector<std::pair<double, int>> screen_phase_shifts(const Eigen::Matrix3Xd& points,
                                                           const RefineResult& b) const;
+  // Huber cost (sigma^2 summed) of `labels` after one Gauss-Newton step from T, with
+  // each dot without a label at half the clip; on every screen_points-th share of the
+  // points, scaled to all, when there are more.
+  double screened_cost(const Eigen::Matrix3Xd& points, const std::vector<int>& labels,
+                       const Rigid& T_projector_viewer) const;
   // b's matches moved by phase shift k (-1 where a dot leaves the lattice).
   std::vector<int> phase_relabel(const RefineResult& b, int k) const;
   // b relabelled by phase shift k, LM on those labels, then refined.
