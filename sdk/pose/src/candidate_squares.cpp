@@ -127,12 +127,6 @@ bool dense_ring(const Eigen::Matrix3Xd& P, int i, const CandidateSquareOptions& 
   std::partial_sort(near.begin(), near.begin() + 6, near.end());
   const double shortest = std::sqrt(near[0].first), longest = std::sqrt(near[5].first);
   if (!(shortest > 0.0) || longest > opt.dense_ring_ratio * shortest) return false;
-  // Keep the dots within four ring spacings (the walks reach 2.5 of them), sorted.
-  const double reach2 = 16.0 * near[5].first;
-  near.erase(std::remove_if(near.begin() + 6, near.end(),
-                            [&](const std::pair<double, int>& d) { return d.first > reach2; }),
-             near.end());
-  std::sort(near.begin() + 6, near.end());
   Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
   std::array<Eigen::Vector3d, 6> u;
   double mean = 0.0;
@@ -157,6 +151,11 @@ bool dense_ring(const Eigen::Matrix3Xd& P, int i, const CandidateSquareOptions& 
     if ((ring[(a + 3) % 6] + ring[a]).norm() > tol) return false;
     if ((ring[(a + 1) % 6] - ring[a] - ring[(a + 2) % 6]).norm() > tol) return false;
   }
+  // Keep the dots within four ring spacings (the walks reach 2.5 of them).
+  const double reach2 = 16.0 * near[5].first;
+  near.erase(std::remove_if(near.begin() + 6, near.end(),
+                            [&](const std::pair<double, int>& d) { return d.first > reach2; }),
+             near.end());
   return true;
 }
 
@@ -184,7 +183,11 @@ std::vector<std::array<int, 4>> dense_lattice_squares(const Eigen::Matrix3Xd& P,
     if (tested == probe && dense < opt.dense_share * probe) return {};
     if (tested >= 4 * probe) break;  // far enough from the centre
     ++tested;
-    if (!dense_ring(P, i, opt, near, ring)) continue;
+    if (!dense_ring(P, i, opt, near, ring)) {
+      // A frame of one phase fails most rings: stop once the probe cannot pass.
+      if (tested <= probe && dense + (probe - tested) < opt.dense_share * probe) return {};
+      continue;
+    }
     ++dense;
     const double tol = opt.dense_ring_tolerance * ring[0].norm();
     // The dot nearest to dot `from` + step among `near`, within tol of it, or -1.

@@ -36,6 +36,17 @@ bool same_pose(const Rigid& a, const Rigid& b, double dpos, double dang) {
   return (ca - cb).norm() < dpos && rotation_angle_between(a.R, b.R) < dang;
 }
 
+// Every k-th column of P, k the smallest stride leaving at most `at_most` (P itself when
+// it has no more).
+Eigen::Matrix3Xd strided(const Eigen::Matrix3Xd& P, int at_most) {
+  const Eigen::Index n = P.cols();
+  if (n <= at_most) return P;
+  const Eigen::Index stride = (n + at_most - 1) / at_most;
+  Eigen::Matrix3Xd out(3, (n + stride - 1) / stride);
+  for (Eigen::Index i = 0, k = 0; i < n; i += stride, ++k) out.col(k) = P.col(i);
+  return out;
+}
+
 // Wall and thread CPU time since construction.
 class Stopwatch {
  public:
@@ -177,37 +188,41 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& measured, bool thor
   // the many rhombi of the interleaved rows: a fast pass first tries the squares read
   // off the lattice's neighbourhood. Unsettled (a one-phase frame stretched into the
   // dense ring's shape, or a dense frame whose squares missed), the usual passes follow.
-  // Its answer settles the frame only when its matches show every phase: a frame of
-  // one phase, stretched, can pass the dense test, and then the usual passes compete.
-  auto every_phase = [&](const RefineResult& r) {
-    return phases_shown(r) == static_cast<int>(index_.phases().size());
+  // Its answers count only when their matches show every phase: a frame of one phase,
+  // stretched, can pass the dense test, and the usual passes then search it alone.
+  auto dense_pass = [&](const std::vector<std::array<int, 4>>& dense) {
+    std::vector<RefineResult> found = search(P, dense, opt_.dense, est, poll, true);
+    found.erase(std::remove_if(found.begin(), found.end(),
+                               [&](const RefineResult& r) {
+                                 return phases_shown(r) != static_cast<int>(index_.phases().size());
+                               }),
+                found.end());
+    return found;
   };
   // A frame whose rings pass only the looser dense_late_ring_ratio (a dense frame on a
   // steep surface, or more often a frame of one phase stretched) gets the dense pass
-  // after the fast one, when that leaves it unsettled.
+  // after the thorough one, when that leaves it unsettled.
   std::vector<RefineResult> full;
-  bool dense_settled = false;
-  std::vector<std::array<int, 4>> late_dense;
+  bool dense_tried = false;
   if (search_index_) {
     const auto dense = dense_lattice_squares(P, opt_.squares);
-    if (!dense.empty()) {
-      full = search(P, dense, opt_.dense, est, poll, true);
-      dense_settled = settled(full) && every_phase(full[0]);
-    } else if (opt_.dense_late_ring_ratio > opt_.squares.dense_ring_ratio) {
-      CandidateSquareOptions loose = opt_.squares;
-      loose.dense_ring_ratio = opt_.dense_late_ring_ratio;
-      late_dense = dense_lattice_squares(P, loose);
-    }
+    dense_tried = !dense.empty();
+    if (dense_tried) full = dense_pass(dense);
   }
   std::vector<std::array<int, 4>> quads;
-  if (!dense_settled) {
+  if (!settled(full)) {
     quads = candidate_squares(P, squares_options());
     if (!quads.empty()) merge(full, search(P, quads, opt_.fast, est, poll));
   }
-  if (!settled(full) && !late_dense.empty())
-    merge(full, search(P, late_dense, opt_.dense, est, poll, true));
   const bool more_passes = !settled(full) && thorough_if_unsettled;
   if (more_passes && !quads.empty()) merge(full, search(P, quads, opt_.thorough, est, poll));
+  if (more_passes && !settled(full) && search_index_ && !dense_tried &&
+      opt_.dense_late_ring_ratio > opt_.squares.dense_ring_ratio && !poll.stopped()) {
+    CandidateSquareOptions loose = opt_.squares;
+    loose.dense_ring_ratio = opt_.dense_late_ring_ratio;
+    const auto late = dense_lattice_squares(P, loose);
+    if (!late.empty()) merge(full, dense_pass(late));
+  }
   // Rescue: a frame still unexplained (often a lattice with holes from dim dots, or a
   // steep view) also gets the squares the wider tests of rescue_squares accept.
   std::size_t rescued = 0;
@@ -575,6 +590,12 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
   const auto& squares = sindex.squares();
   const auto& classes = sindex.square_classes();
 
+  // The quick refinements of a dense pass run on every screen_points-th share of a large
+  // frame: they rank hypotheses that differ on every dot (a right pose and a wrong one,
+  // a row shift across the gaps), which a few hundred dots rank as well as all of them;
+  // the full refinement below uses every dot.
+  const Eigen::Matrix3Xd Pq = dense ? strided(P, opt_.screen_points) : P;
+  const int nq = static_cast<int>(Pq.cols());
   std::vector<Hypothesis> pool;       // this square's hypotheses
   std::vector<RefineResult> refined;  // quick refinements over all squares, distinct poses
   std::vector<std::pair<double, int>> byd(n);
@@ -658,25 +679,26 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
       if (!dup) distinct.push_back(h.T);
     }
     for (const Rigid& T : distinct) {
-      RefineResult q = refine_pose(sindex, P, T, opt_.quick);
+      RefineResult q = refine_pose(sindex, Pq, T, opt_.quick);
       if (!q.ok) continue;
-      if (search_index_) q = lift(P, q);  // over every model dot: all phases in the frame
+      if (search_index_) q = lift(Pq, q);  // over every model dot: all phases in the frame
       if (!q.ok) continue;
-      // In a mix or a dense frame the square is of any phase, labelled as the search
-      // index's: the lifted pose is then a row shift off, explaining the dots inside the
-      // minigrids but not across their gaps. Such a result takes its best phase
-      // labelling before it is judged settled. (Not a frame of one phase: every
-      // labelling of it fits about as well, and a high cost there means a wrong pose.)
-      if (search_index_ && q.inliers >= opt_.good_fraction * n && q.cost > opt_.settled_cost &&
-          phases_shown(q) >= 2)
-        take_best_phase_labelling(P, q);
+      // A dense frame's square is of any phase, labelled as the search index's: the
+      // lifted pose is then a row shift off, explaining the dots inside the minigrids
+      // but not across their gaps. Such a result takes its best phase labelling before
+      // it is judged settled. (Not in the other passes: on a frame of one phase every
+      // labelling fits about as well, and a high cost there means a wrong pose, whose
+      // relabellings only add near-ties; measured, two more roll twins on the study
+      // bench.)
+      if (dense && q.inliers >= opt_.good_fraction * nq && q.cost > opt_.settled_cost)
+        take_best_phase_labelling(Pq, q);
       // In the whole lattice (dots ~0.6 pitch apart) a wrong pose still lands most dots
       // near some dot: there only a low cost shows a good fit.
       if (!search_index_ || q.cost <= opt_.settled_cost)
         best_refined_inliers = std::max(best_refined_inliers, q.inliers);
       add_distinct(refined, std::move(q));
     }
-    if (tried >= effort.min_squares && best_refined_inliers >= opt_.good_fraction * n) break;
+    if (tried >= effort.min_squares && best_refined_inliers >= opt_.good_fraction * nq) break;
   }
 
   // Full refinement of the best few, then the best's relabellings; sorted by cost.
