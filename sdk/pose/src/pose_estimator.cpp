@@ -584,22 +584,22 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
   // dots lies a third of any pose's dots, so there the whole lattice scores, tightly.
   const PatternIndex& coarse_index = dense ? index_ : sindex;
   const double coarse_tolerance = dense ? opt_.dense_coarse_tolerance : opt_.coarse_tolerance;
-  const int needed0 = dense ? std::max(opt_.min_inliers,
-                                       static_cast<int>(std::ceil(opt_.dense_coarse_fraction * n)))
-                            : coarse_needed(n);
   const auto& squares = sindex.squares();
   const auto& classes = sindex.square_classes();
 
-  // The quick refinements of a dense pass run on every screen_points-th share of a large
-  // frame: they rank hypotheses that differ on every dot (a right pose and a wrong one,
-  // a row shift across the gaps), which a few hundred dots rank as well as all of them;
-  // the full refinement below uses every dot.
+  // The coarse scores and quick refinements of a dense pass run on every
+  // screen_points-th share of a large frame: they rank hypotheses that differ on every
+  // dot (a right pose and a wrong one, a row shift across the gaps), which a few hundred
+  // dots rank as well as all of them; the full refinement below uses every dot.
   const Eigen::Matrix3Xd Pq = dense ? strided(P, opt_.screen_points) : P;
   const int nq = static_cast<int>(Pq.cols());
+  const int needed0 = dense ? std::max(opt_.min_inliers,
+                                       static_cast<int>(std::ceil(opt_.dense_coarse_fraction * nq)))
+                            : coarse_needed(n);
   std::vector<Hypothesis> pool;       // this square's hypotheses
   std::vector<RefineResult> refined;  // quick refinements over all squares, distinct poses
-  std::vector<std::pair<double, int>> byd(n);
-  std::vector<int> order(n);
+  std::vector<std::pair<double, int>> byd(nq);
+  std::vector<int> order(nq);
   int best_refined_inliers = 0;
 
   auto try_square = [&](const std::array<int, 4>& quad, int s, int o, int needed,
@@ -613,7 +613,7 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
     ++est.hypotheses;
     if (!p4p(y, x, r) || r.fourth_angle > p4_gate) return false;
     h.T = r.T_camera_world;
-    h.score = score_hypothesis(coarse_index, P, order, h.T, coarse_tolerance, needed);
+    h.score = score_hypothesis(coarse_index, Pq, order, h.T, coarse_tolerance, needed);
     return h.score.complete;
   };
 
@@ -625,9 +625,9 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
     pool.clear();
     const Eigen::Vector3d c = 0.25 * (corner_point(P, quad, 0) + corner_point(P, quad, 1) +
                                       corner_point(P, quad, 2) + corner_point(P, quad, 3));
-    for (int i = 0; i < n; ++i) byd[i] = {(P.col(i) - c).squaredNorm(), i};
+    for (int i = 0; i < nq; ++i) byd[i] = {(Pq.col(i) - c).squaredNorm(), i};
     std::sort(byd.begin(), byd.end());
-    for (int i = 0; i < n; ++i) order[i] = byd[i].second;
+    for (int i = 0; i < nq; ++i) order[i] = byd[i].second;
 
     if (opt_.use_symmetry) {
       // Stage 1: each class through its representative, every ordering.
