@@ -22,6 +22,10 @@
 // frames; the thorough pass runs only when it does not (SearchEffort), and a
 // rescue pass over the squares that wider tests accept, and the corners of three
 // dots whose fourth is missing, when that leaves the frame unexplained.
+// Dense frames (every phase lit, the whole lattice; dense_lattice_squares in
+// candidate_squares.h) first get a dense pass over the squares of one phase read off
+// the whole lattice's neighbourhood, scored against the whole lattice; its answers
+// count only when they show every phase.
 // Emission phases: a model of several phases (the whole lattice, "all") is
 // searched through one of its phases (its default phase: squares of any phase
 // are that phase's squares moved by some rows), each quick result is then
