@@ -5,6 +5,7 @@
 #include <cmath>
 #include <ctime>
 #include <map>
+#include <numeric>
 #include <stdexcept>
 
 #include "patterntrack/pose/hypothesis_scorer.h"
@@ -33,6 +34,17 @@ bool same_pose(const Rigid& a, const Rigid& b, double dpos, double dang) {
   // Compare projector centres in the viewer frame and orientations.
   const Eigen::Vector3d ca = -(a.R.transpose() * a.t), cb = -(b.R.transpose() * b.t);
   return (ca - cb).norm() < dpos && rotation_angle_between(a.R, b.R) < dang;
+}
+
+// Every k-th column of P, k the smallest stride leaving at most `at_most` (P itself when
+// it has no more).
+Eigen::Matrix3Xd strided(const Eigen::Matrix3Xd& P, int at_most) {
+  const Eigen::Index n = P.cols();
+  if (n <= at_most) return P;
+  const Eigen::Index stride = (n + at_most - 1) / at_most;
+  Eigen::Matrix3Xd out(3, (n + stride - 1) / stride);
+  for (Eigen::Index i = 0, k = 0; i < n; i += stride, ++k) out.col(k) = P.col(i);
+  return out;
 }
 
 // Wall and thread CPU time since construction.
@@ -172,11 +184,45 @@ PoseEstimate PoseEstimator::estimate(const Eigen::Matrix3Xd& measured, bool thor
     for (RefineResult& f : more) add_distinct(full, std::move(f));
     sort_by_cost(full);
   };
-  const std::vector<std::array<int, 4>> quads = candidate_squares(P, squares_options());
+  // A frame of every phase (the whole lattice) holds few squares of one phase among
+  // the many rhombi of the interleaved rows: a fast pass first tries the squares read
+  // off the lattice's neighbourhood. Unsettled (a one-phase frame stretched into the
+  // dense ring's shape, or a dense frame whose squares missed), the usual passes follow.
+  // Its answers count only when their matches show every phase: a frame of one phase,
+  // stretched, can pass the dense test, and the usual passes then search it alone.
+  auto dense_pass = [&](const std::vector<std::array<int, 4>>& dense) {
+    std::vector<RefineResult> found = search(P, dense, opt_.dense, est, poll, true);
+    found.erase(std::remove_if(found.begin(), found.end(),
+                               [&](const RefineResult& r) {
+                                 return phases_shown(r) != static_cast<int>(index_.phases().size());
+                               }),
+                found.end());
+    return found;
+  };
+  // A frame whose rings pass only the looser dense_late_ring_ratio (a dense frame on a
+  // steep surface, or more often a frame of one phase stretched) gets the dense pass
+  // after the thorough one, when that leaves it unsettled.
   std::vector<RefineResult> full;
-  if (!quads.empty()) full = search(P, quads, opt_.fast, est, poll);
+  bool dense_tried = false;
+  if (search_index_) {
+    const auto dense = dense_lattice_squares(P, opt_.squares);
+    dense_tried = !dense.empty();
+    if (dense_tried) full = dense_pass(dense);
+  }
+  std::vector<std::array<int, 4>> quads;
+  if (!settled(full)) {
+    quads = candidate_squares(P, squares_options());
+    if (!quads.empty()) merge(full, search(P, quads, opt_.fast, est, poll));
+  }
   const bool more_passes = !settled(full) && thorough_if_unsettled;
   if (more_passes && !quads.empty()) merge(full, search(P, quads, opt_.thorough, est, poll));
+  if (more_passes && !settled(full) && search_index_ && !dense_tried &&
+      opt_.dense_late_ring_ratio > opt_.squares.dense_ring_ratio && !poll.stopped()) {
+    CandidateSquareOptions loose = opt_.squares;
+    loose.dense_ring_ratio = opt_.dense_late_ring_ratio;
+    const auto late = dense_lattice_squares(P, loose);
+    if (!late.empty()) merge(full, dense_pass(late));
+  }
   // Rescue: a frame still unexplained (often a lattice with holes from dim dots, or a
   // steep view) also gets the squares the wider tests of rescue_squares accept.
   std::size_t rescued = 0;
@@ -299,6 +345,16 @@ CandidateSquareOptions PoseEstimator::squares_options() const {
   return o;
 }
 
+int PoseEstimator::phases_shown(const RefineResult& r) const {
+  std::vector<int> count(index_.phases().empty() ? 0 : index_.phases().back() + 1, 0);
+  for (const int id : r.match)
+    if (id >= 0 && index_.phase(id) >= 0) ++count[index_.phase(id)];
+  const int total = std::accumulate(count.begin(), count.end(), 0);
+  const int enough = std::max(opt_.min_phase_dots, static_cast<int>(opt_.min_phase_share * total));
+  return static_cast<int>(
+      std::count_if(count.begin(), count.end(), [&](int c) { return c >= enough; }));
+}
+
 int PoseEstimator::coarse_needed(int n) const {
   // The search index holds one phase: a frame of several shows it on a share of its dots.
   const double phases = search_index_ ? static_cast<double>(index_.phases().size()) : 1.0;
@@ -317,24 +373,39 @@ std::vector<int> PoseEstimator::phase_relabel(const RefineResult& b, int k) cons
   return relabel;
 }
 
+double PoseEstimator::screened_cost(const Eigen::Matrix3Xd& P, const std::vector<int>& labels,
+                                    const Rigid& T) const {
+  const RefineOptions& ro = opt_.refine;
+  const int n = static_cast<int>(P.cols());
+  int count = 0;
+  for (const int id : labels) count += id >= 0;
+  const double lost = 0.5 * ro.cost_clip * ro.cost_clip * (n - count);
+  if (n <= opt_.screen_points) return gauss_newton_cost(index_, P, labels, T, ro) + lost;
+  // Every stride-th point stands for the stride it starts: the relabellings a screen
+  // ranks differ by whole rows or minigrids (~10 sigma^2 per dot across a gap), which
+  // a few hundred dots tell apart as well as all of them; the few it keeps are then
+  // refined on every dot.
+  const int stride = (n + opt_.screen_points - 1) / opt_.screen_points;
+  std::vector<int> sampled(labels.size(), -1);
+  int picked = 0;
+  for (int i = 0; i < n; i += stride) {
+    sampled[i] = labels[i];
+    ++picked;
+  }
+  const double scale = static_cast<double>(n) / picked;
+  return scale * gauss_newton_cost(index_, P, sampled, T, ro) + lost;
+}
+
 std::vector<std::pair<double, int>> PoseEstimator::screen_phase_shifts(
     const Eigen::Matrix3Xd& P, const RefineResult& b) const {
   std::vector<std::pair<double, int>> out;
   const auto& shifts = index_.phase_shifts();
   if (shifts.empty() || !b.ok) return out;
-  const RefineOptions& ro = opt_.refine;
-  const double clip_half = 0.5 * ro.cost_clip * ro.cost_clip;
-  const int n = static_cast<int>(P.cols());
-  auto screened = [&](const std::vector<int>& labels, const Rigid& T) {
-    int count = 0;
-    for (const int id : labels) count += id >= 0;
-    return gauss_newton_cost(index_, P, labels, T, ro) + clip_half * (n - count);
-  };
-  out.push_back({screened(b.match, b.T_projector_viewer), -1});
+  out.push_back({screened_cost(P, b.match, b.T_projector_viewer), -1});
   for (int k = 0; k < static_cast<int>(shifts.size()); ++k) {
     const std::vector<int> relabel = phase_relabel(b, k);
     const Rigid T = Rigid{shifts[k].Q, Eigen::Vector3d::Zero()} * b.T_projector_viewer;
-    out.push_back({screened(relabel, T), k});
+    out.push_back({screened_cost(P, relabel, T), k});
   }
   std::sort(out.begin(), out.end());
   return out;
@@ -504,19 +575,31 @@ PoseEstimate PoseEstimator::phase_shifted(const Eigen::Matrix3Xd& P, const PoseE
 std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
                                                 const std::vector<std::array<int, 4>>& quads,
                                                 const SearchEffort& effort, PoseEstimate& est,
-                                                StopPoll& poll) const {
+                                                StopPoll& poll, bool dense) const {
   const int n = static_cast<int>(P.cols());
   const PatternIndex& sindex = search_index();
   const double p4_gate = opt_.max_fourth_angle * sindex.pitch();
   // Coarse hypotheses come from one noisy square: far dots may miss; ask less of them.
-  const int needed0 = coarse_needed(n);
+  // A dense frame's dots sit 0.6 pitch apart: within coarse_tolerance of one phase's
+  // dots lies a third of any pose's dots, so there the whole lattice scores, tightly.
+  const PatternIndex& coarse_index = dense ? index_ : sindex;
+  const double coarse_tolerance = dense ? opt_.dense_coarse_tolerance : opt_.coarse_tolerance;
   const auto& squares = sindex.squares();
   const auto& classes = sindex.square_classes();
 
+  // The coarse scores and quick refinements of a dense pass run on every
+  // screen_points-th share of a large frame: they rank hypotheses that differ on every
+  // dot (a right pose and a wrong one, a row shift across the gaps), which a few hundred
+  // dots rank as well as all of them; the full refinement below uses every dot.
+  const Eigen::Matrix3Xd Pq = dense ? strided(P, opt_.screen_points) : P;
+  const int nq = static_cast<int>(Pq.cols());
+  const int needed0 = dense ? std::max(opt_.min_inliers,
+                                       static_cast<int>(std::ceil(opt_.dense_coarse_fraction * nq)))
+                            : coarse_needed(n);
   std::vector<Hypothesis> pool;       // this square's hypotheses
   std::vector<RefineResult> refined;  // quick refinements over all squares, distinct poses
-  std::vector<std::pair<double, int>> byd(n);
-  std::vector<int> order(n);
+  std::vector<std::pair<double, int>> byd(nq);
+  std::vector<int> order(nq);
   int best_refined_inliers = 0;
 
   auto try_square = [&](const std::array<int, 4>& quad, int s, int o, int needed,
@@ -530,7 +613,7 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
     ++est.hypotheses;
     if (!p4p(y, x, r) || r.fourth_angle > p4_gate) return false;
     h.T = r.T_camera_world;
-    h.score = score_hypothesis(sindex, P, order, h.T, opt_.coarse_tolerance, needed);
+    h.score = score_hypothesis(coarse_index, Pq, order, h.T, coarse_tolerance, needed);
     return h.score.complete;
   };
 
@@ -542,9 +625,9 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
     pool.clear();
     const Eigen::Vector3d c = 0.25 * (corner_point(P, quad, 0) + corner_point(P, quad, 1) +
                                       corner_point(P, quad, 2) + corner_point(P, quad, 3));
-    for (int i = 0; i < n; ++i) byd[i] = {(P.col(i) - c).squaredNorm(), i};
+    for (int i = 0; i < nq; ++i) byd[i] = {(Pq.col(i) - c).squaredNorm(), i};
     std::sort(byd.begin(), byd.end());
-    for (int i = 0; i < n; ++i) order[i] = byd[i].second;
+    for (int i = 0; i < nq; ++i) order[i] = byd[i].second;
 
     if (opt_.use_symmetry) {
       // Stage 1: each class through its representative, every ordering.
@@ -596,17 +679,26 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
       if (!dup) distinct.push_back(h.T);
     }
     for (const Rigid& T : distinct) {
-      RefineResult q = refine_pose(sindex, P, T, opt_.quick);
+      RefineResult q = refine_pose(sindex, Pq, T, opt_.quick);
       if (!q.ok) continue;
-      if (search_index_) q = lift(P, q);  // over every model dot: all phases in the frame
+      if (search_index_) q = lift(Pq, q);  // over every model dot: all phases in the frame
       if (!q.ok) continue;
+      // A dense frame's square is of any phase, labelled as the search index's: the
+      // lifted pose is then a row shift off, explaining the dots inside the minigrids
+      // but not across their gaps. Such a result takes its best phase labelling before
+      // it is judged settled. (Not in the other passes: on a frame of one phase every
+      // labelling fits about as well, and a high cost there means a wrong pose, whose
+      // relabellings only add near-ties; measured, two more roll twins on the study
+      // bench.)
+      if (dense && q.inliers >= opt_.good_fraction * nq && q.cost > opt_.settled_cost)
+        take_best_phase_labelling(Pq, q);
       // In the whole lattice (dots ~0.6 pitch apart) a wrong pose still lands most dots
       // near some dot: there only a low cost shows a good fit.
       if (!search_index_ || q.cost <= opt_.settled_cost)
         best_refined_inliers = std::max(best_refined_inliers, q.inliers);
       add_distinct(refined, std::move(q));
     }
-    if (tried >= effort.min_squares && best_refined_inliers >= opt_.good_fraction * n) break;
+    if (tried >= effort.min_squares && best_refined_inliers >= opt_.good_fraction * nq) break;
   }
 
   // Full refinement of the best few, then the best's relabellings; sorted by cost.
@@ -637,7 +729,6 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
   // (A model of several phases keeps the tight limit: there the phase sweep weighs
   // the twin and its phase labellings, and more candidates only add near-ties.)
   const int keep = matched - std::max(2, matched / (search_index_ ? 20 : 5));
-  const double clip_half = 0.5 * ro.cost_clip * ro.cost_clip;
   // Labels of b's matches after the twin (tw) and a lattice shift (dc, dr); false
   // once more dots fall off the lattice than `keep` allows.
   std::vector<int> relabel(n);
@@ -673,12 +764,11 @@ void PoseEstimator::relabel_sweep(const Eigen::Matrix3Xd& P,
         for (int i = 0; i < n; ++i)
           if (relabel[i] >= 0) C += index_.ray(relabel[i]) * index_.ray(b.match[i]).transpose();
         const Rigid T = Rigid{kabsch_rotation(C), Eigen::Vector3d::Zero()} * b.T_projector_viewer;
-        const double cost = gauss_newton_cost(index_, P, relabel, T, ro) + clip_half * (n - count);
+        const double cost = screened_cost(P, relabel, T);
         cands.push_back({cost, T, tw, dc, dr});
       }
   // Only relabellings that the screen puts near b's own screened cost are refined.
-  const double limit = gauss_newton_cost(index_, P, b.match, b.T_projector_viewer, ro) +
-                       clip_half * (n - matched) + opt_.relabel_margin;
+  const double limit = screened_cost(P, b.match, b.T_projector_viewer) + opt_.relabel_margin;
   const std::size_t k = std::min<std::size_t>(cands.size(), opt_.relabel_refine);
   std::partial_sort(cands.begin(), cands.begin() + k, cands.end(),
                     [](const Candidate& a, const Candidate& c) { return a.cost < c.cost; });
