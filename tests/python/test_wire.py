@@ -120,6 +120,27 @@ def test_encode_refuses_values_the_wire_cannot_carry():
         sch.slot_owner = list(range(17))
 
 
+def test_capture_plan_round_trip_and_what_it_refuses():
+    plan = wire.CapturePlan("all_except", [3, 9])
+    signed = wire.AuthSigner(bytes(32), 10).encode(5, plan)
+    msg = wire.decode(signed)
+    assert msg.type == wire.MsgType.CAPTURE_PLAN and msg.authenticated
+    assert wire.requires_auth(wire.MsgType.CAPTURE_PLAN)
+    assert wire.to_dict(msg.payload) == {"mode": "all_except", "emitter_tracks": [3, 9]}
+    back = wire.from_dict("capture_plan", {"mode": "only", "emitter_tracks": [4]})
+    assert wire.decode(wire.encode(5, back)).payload.emitter_tracks == [4]
+    for bad in (
+        wire.CapturePlan("all_except", [0]),  # 0 means "sweeping", never a track
+        wire.CapturePlan("all_except", [2, 2]),
+        wire.CapturePlan("only", []),
+        wire.CapturePlan("only", list(range(1, 34))),
+    ):
+        with pytest.raises(wire.WireError, match="out_of_range"):
+            wire.encode(5, bad)
+    with pytest.raises(ValueError, match="'all_except' or 'only'"):
+        wire.CapturePlan("none_of", [1])
+
+
 def test_unliftable_point_goes_out_as_not_lifted():
     f = wire.make_dot_frame(1, 0, pixels=[[10, 10], [20, 20]], points=[[9.0, 0, 1], [0, 0, 1]])
     g = wire.decode(wire.encode(1, f)).payload

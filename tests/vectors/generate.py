@@ -5,7 +5,8 @@ The .bin files are committed and pinned: the C++ (tests/cpp/wire/test_vectors.cp
 Python (tests/python/test_wire_vectors.py) tests decode them and must re-encode to the
 same bytes. Rerun this only on a deliberate protocol change (which bumps the version;
 version 2 added dot_frame_labelled and the err_lock_* vectors, and moved err_bad_version
-to version 3):
+to version 3; the capture_plan type added capture_plan_* and err_plan_*, leaving every
+earlier vector's bytes as they were):
     .venv/bin/python tests/vectors/generate.py
 """
 
@@ -132,6 +133,15 @@ def schedule() -> w.SlotSchedule:
     return s
 
 
+def own_emitter_skipped() -> w.CapturePlan:
+    """Every emitter but track 3 (the module's own phone)."""
+    return w.CapturePlan("all_except", [3])
+
+
+def two_peers_only() -> w.CapturePlan:
+    return w.CapturePlan("only", [2, 5])
+
+
 def valid_vectors() -> list[tuple[str, str, bytes]]:
     signer = w.AuthSigner(KEY, COUNTER)
     return [
@@ -180,6 +190,16 @@ def valid_vectors() -> list[tuple[str, str, bytes]]:
             "dot_frame_labelled",
             "dot frame with a lock label: 6 dots, 2 bands (version 2)",
             w.encode(MODULE, labelled_dot_frame()),
+        ),
+        (
+            "capture_plan_signed",
+            "capture plan: every emitter but track 3, authenticated",
+            signer.encode(MODULE, own_emitter_skipped()),
+        ),
+        (
+            "capture_plan_only",
+            "capture plan: only tracks 2 and 5 (unsigned: the module refuses it)",
+            w.encode(MODULE, two_peers_only()),
         ),
     ]
 
@@ -283,6 +303,27 @@ def invalid_label_vectors(base: bytes) -> list[tuple[str, str, bytes, str]]:
     return out
 
 
+def invalid_plan_vectors(base: bytes) -> list[tuple[str, str, bytes, str]]:
+    """Malformed capture plans, from capture_plan_only: mode 1, tracks 2 and 5."""
+    payload = 18
+    out = []
+
+    def patched(offset: int, fmt: str, value: int) -> bytes:
+        c = bytearray(base)
+        struct.pack_into(fmt, c, payload + offset, value)
+        return fix_crcs(c)
+
+    out.append(("err_plan_mode", "mode 2", patched(0, "<B", 2), "bad_field"))
+    out.append(("err_plan_reserved", "reserved u16 set", patched(2, "<H", 1), "bad_field"))
+    out.append(("err_plan_count", "3 tracks announced, 2 sent", patched(1, "<B", 3), "bad_length"))
+    out.append(
+        ("err_plan_count_max", "33 tracks announced (most 32)", patched(1, "<B", 33), "bad_field")
+    )
+    out.append(("err_plan_zero_track", "track id 0", patched(8, "<I", 0), "bad_field"))
+    out.append(("err_plan_repeat", "track 2 listed twice", patched(8, "<I", 2), "bad_field"))
+    return out
+
+
 def stream_vector(msgs: list[bytes]) -> tuple[bytes, list[str]]:
     rng = np.random.default_rng(9)
     s = bytearray()
@@ -340,6 +381,25 @@ def main() -> None:
             data,
             {"description": text + " (from dot_frame_labelled)", "stream": False, "error": err},
         )
+    plan = dict((n, d) for n, _, d in valid)["capture_plan_only"]
+    for name, text, data, err in invalid_plan_vectors(plan):
+        assert w.error_name(w.try_decode(data)[0]) == err, name
+        write(
+            name,
+            data,
+            {"description": text + " (from capture_plan_only)", "stream": False, "error": err},
+        )
+    empty_only = bytearray(w.encode(MODULE, w.CapturePlan("all_except", [])))
+    empty_only[18] = 1
+    write(
+        "err_plan_only_none",
+        fix_crcs(empty_only),
+        {
+            "description": "capture plan: only the listed, none listed",
+            "stream": False,
+            "error": "bad_field",
+        },
+    )
     status_v2 = bytearray(w.encode(MODULE, status()))
     status_v2[2] = 2
     write(

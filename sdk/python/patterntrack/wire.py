@@ -13,6 +13,8 @@ conveniences around it:
   (reading it gives a copy: assign a whole ``LockLabel`` to change it);
   ``frame.dot_bands`` (N,) index into ``frame.lock.bands`` of each dot's band (-1: none).
 - ``to_dict`` / ``from_dict``: a message payload as plain values (the test vectors' form).
+- ``CapturePlan(mode, emitter_tracks)``: which of its emitter tracks a free-running module
+  spends its frames on (``"all_except"`` the listed, or ``"only"`` the listed).
 - ``frame_host_time``: a dot frame's exposure start in host time, with its error bound.
 
 Times are integer nanoseconds; module times are CLOCK_MONOTONIC of the module, host
@@ -31,6 +33,7 @@ from ._core import wire as _w
 Ack = _w.Ack
 AuthSigner = _w.AuthSigner
 AuthVerifier = _w.AuthVerifier
+CapturePlan = _w.CapturePlan
 ClockEstimate = _w.ClockEstimate
 ClockSync = _w.ClockSync
 Config = _w.Config
@@ -81,6 +84,7 @@ Payload = Union[
     Surface,
     SlotSchedule,
     TimeSyncRequest,
+    CapturePlan,
 ]
 
 
@@ -227,6 +231,7 @@ _FIELDS: dict[type, tuple[str, ...]] = {
         "flags",
     ),
     SlotSchedule: ("superframe_start_ns", "slot_duration_ns", "capture_slot", "slot_owner"),
+    CapturePlan: ("mode", "emitter_tracks"),
 }
 _LOCK = ("emitter", "emission_index", "predicted_start_ns", "caught", "locked")
 _BAND = ("first_row_px", "last_row_px", "emitter", "emission_index", "several")
@@ -242,6 +247,7 @@ _BY_NAME = {
     "surface": Surface,
     "slot_schedule": SlotSchedule,
     "time_sync_request": TimeSyncRequest,
+    "capture_plan": CapturePlan,
 }
 
 

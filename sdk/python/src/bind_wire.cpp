@@ -105,6 +105,12 @@ void set_dots(DotFrame& f, py::array_t<double, py::array::c_style | py::array::f
   f.dots = std::move(dots);
 }
 
+CapturePlan::Mode capture_plan_mode(const std::string& mode) {
+  if (mode == "all_except") return CapturePlan::Mode::kAllExcept;
+  if (mode == "only") return CapturePlan::Mode::kOnly;
+  throw py::value_error("capture plan mode must be 'all_except' or 'only', not '" + mode + "'");
+}
+
 }  // namespace
 
 void bind_wire(py::module_& parent) {
@@ -120,7 +126,8 @@ void bind_wire(py::module_& parent) {
       .value("CONFIG", MsgType::kConfig)
       .value("SURFACE", MsgType::kSurface)
       .value("SLOT_SCHEDULE", MsgType::kSlotSchedule)
-      .value("TIME_SYNC_REQUEST", MsgType::kTimeSyncRequest);
+      .value("TIME_SYNC_REQUEST", MsgType::kTimeSyncRequest)
+      .value("CAPTURE_PLAN", MsgType::kCapturePlan);
 
   py::enum_<Error>(m, "Error")
       .value("OK", Error::kOk)
@@ -358,6 +365,26 @@ class WireError(ValueError):
           },
           "device id emitting in each slot (0 = unused); its length is the slot count")
       .def_property_readonly("slot_count", [](const SlotSchedule& s) { return s.slot_count; });
+
+  py::class_<CapturePlan>(m, "CapturePlan",
+                          "Which emitter tracks a free-running module spends its frames on.")
+      .def(py::init<>())
+      .def(py::init([](const std::string& mode, const std::vector<uint32_t>& tracks) {
+             CapturePlan p;
+             p.mode = capture_plan_mode(mode);
+             p.emitter_tracks = tracks;
+             return p;
+           }),
+           py::arg("mode"), py::arg("emitter_tracks"))
+      .def_property(
+          "mode",
+          [](const CapturePlan& p) {
+            return p.mode == CapturePlan::Mode::kOnly ? "only" : "all_except";
+          },
+          [](CapturePlan& p, const std::string& mode) { p.mode = capture_plan_mode(mode); },
+          "'all_except': every emitter seen but the listed; 'only': the listed ones")
+      .def_readwrite("emitter_tracks", &CapturePlan::emitter_tracks,
+                     "the module's emitter track ids (its lock labels), each >= 1");
 
   py::class_<Message>(m, "Message")
       .def_readonly("module_id", &Message::module_id)

@@ -18,7 +18,8 @@ using detail::to_fixed;
 using detail::Writer;
 
 bool requires_auth(MsgType t) {
-  return t == MsgType::kConfig || t == MsgType::kSurface || t == MsgType::kSlotSchedule;
+  return t == MsgType::kConfig || t == MsgType::kSurface || t == MsgType::kSlotSchedule ||
+         t == MsgType::kCapturePlan;
 }
 
 const char* type_name(MsgType t) {
@@ -41,6 +42,8 @@ const char* type_name(MsgType t) {
       return "slot_schedule";
     case MsgType::kTimeSyncRequest:
       return "time_sync_request";
+    case MsgType::kCapturePlan:
+      return "capture_plan";
   }
   return "unknown";
 }
@@ -88,9 +91,9 @@ const char* error_name(Error e) {
 namespace {
 
 constexpr MsgType kTypeOfIndex[] = {
-    MsgType::kDeviceInfo, MsgType::kDotFrame,         MsgType::kStatus,
-    MsgType::kAck,        MsgType::kTimeSyncResponse, MsgType::kConfig,
-    MsgType::kSurface,    MsgType::kSlotSchedule,     MsgType::kTimeSyncRequest};
+    MsgType::kDeviceInfo,       MsgType::kDotFrame,   MsgType::kStatus,  MsgType::kAck,
+    MsgType::kTimeSyncResponse, MsgType::kConfig,     MsgType::kSurface, MsgType::kSlotSchedule,
+    MsgType::kTimeSyncRequest,  MsgType::kCapturePlan};
 static_assert(std::variant_size_v<Payload> == sizeof(kTypeOfIndex) / sizeof(kTypeOfIndex[0]));
 
 // ---- dots -------------------------------------------------------------------------------
@@ -409,6 +412,29 @@ Error write_payload(Writer& w, const SlotSchedule& s) {
   return Error::kOk;
 }
 
+// The rules a capture plan's fields must meet (PROTOCOL.md, capture_plan).
+bool valid_capture_plan(uint8_t mode, const std::vector<uint32_t>& ids) {
+  if (mode > static_cast<uint8_t>(CapturePlan::Mode::kOnly) || ids.size() > kMaxPlanTracks)
+    return false;
+  if (mode == static_cast<uint8_t>(CapturePlan::Mode::kOnly) && ids.empty()) return false;
+  for (std::size_t i = 0; i < ids.size(); ++i) {
+    if (ids[i] == 0) return false;
+    for (std::size_t j = 0; j < i; ++j)
+      if (ids[j] == ids[i]) return false;
+  }
+  return true;
+}
+
+Error write_payload(Writer& w, const CapturePlan& p) {
+  const auto mode = static_cast<uint8_t>(p.mode);
+  if (!valid_capture_plan(mode, p.emitter_tracks)) return Error::kOutOfRange;
+  w.u8(mode);
+  w.u8(static_cast<uint8_t>(p.emitter_tracks.size()));
+  w.u16(0);
+  for (uint32_t id : p.emitter_tracks) w.u32(id);
+  return Error::kOk;
+}
+
 // ---- payload readers (r spans exactly the payload) -----------------------------------
 
 Error finish(const Reader& r) {
@@ -592,6 +618,20 @@ Error read_payload(Reader& r, SlotSchedule& s) {
   if (r.remaining() != 8u * s.slot_count) return Error::kBadLength;
   s.slot_owner.resize(s.slot_count);
   for (uint64_t& id : s.slot_owner) id = r.u64();
+  return finish(r);
+}
+
+Error read_payload(Reader& r, CapturePlan& p) {
+  const uint8_t mode = r.u8();
+  const uint8_t count = r.u8();
+  const uint16_t reserved = r.u16();
+  if (r.failed()) return Error::kBadLength;
+  if (reserved != 0 || count > kMaxPlanTracks) return Error::kBadField;
+  if (r.remaining() != 4u * count) return Error::kBadLength;
+  p.emitter_tracks.resize(count);
+  for (uint32_t& id : p.emitter_tracks) id = r.u32();
+  if (!valid_capture_plan(mode, p.emitter_tracks)) return Error::kBadField;
+  p.mode = static_cast<CapturePlan::Mode>(mode);
   return finish(r);
 }
 

@@ -114,6 +114,55 @@ TEST(WireCodec, EncoderRejectsWhatTheWireCannotCarry) {
   sch.capture_slot = 4;
   sch.slot_owner.assign(4, 0);
   EXPECT_EQ(encode(1, sch, b), Error::kOutOfRange);
+
+  const std::vector<uint8_t> before = b;
+  CapturePlan plan{CapturePlan::Mode::kAllExcept, {3, 0}};  // id 0 is "sweeping"
+  EXPECT_EQ(encode(1, plan, b), Error::kOutOfRange);
+  plan.emitter_tracks = {3, 5, 3};  // repeated
+  EXPECT_EQ(encode(1, plan, b), Error::kOutOfRange);
+  plan.emitter_tracks.assign(kMaxPlanTracks + 1, 0);
+  for (std::size_t i = 0; i < plan.emitter_tracks.size(); ++i)
+    plan.emitter_tracks[i] = static_cast<uint32_t>(i + 1);
+  EXPECT_EQ(encode(1, plan, b), Error::kOutOfRange);
+  plan.emitter_tracks.pop_back();
+  plan.mode = CapturePlan::Mode::kOnly;
+  EXPECT_EQ(encode(1, plan, b), Error::kOk);  // 32 tracks: the most
+  b = before;
+  plan.emitter_tracks.clear();  // "only" with none listed has no meaning
+  EXPECT_EQ(encode(1, plan, b), Error::kOutOfRange);
+  plan.mode = static_cast<CapturePlan::Mode>(2);
+  plan.emitter_tracks = {1};
+  EXPECT_EQ(encode(1, plan, b), Error::kOutOfRange);
+  EXPECT_EQ(b, before);
+}
+
+TEST(WireCodec, CapturePlanLayoutAndStrictDecode) {
+  std::vector<uint8_t> b;
+  const CapturePlan plan{CapturePlan::Mode::kOnly, {2, 0x0102u}};
+  ASSERT_EQ(encode(9, plan, b), Error::kOk);
+  ASSERT_EQ(b.size(), kHeaderBytes + 4 + 8 + kCrcBytes);
+  EXPECT_EQ(b[3], 0x14);  // type
+  EXPECT_EQ(b[2], kBaseVersion);
+  const std::vector<uint8_t> payload(b.begin() + kHeaderBytes, b.end() - kCrcBytes);
+  EXPECT_EQ(payload, (std::vector<uint8_t>{1, 2, 0, 0, 2, 0, 0, 0, 2, 1, 0, 0}));
+  EXPECT_TRUE(requires_auth(MsgType::kCapturePlan));
+  const DecodeResult r = decode(b);
+  ASSERT_TRUE(r.ok());
+  const auto& got = std::get<CapturePlan>(r.message.payload);
+  EXPECT_EQ(got.mode, CapturePlan::Mode::kOnly);
+  EXPECT_EQ(got.emitter_tracks, plan.emitter_tracks);
+  auto broken = [&](std::size_t at, uint8_t value) {
+    auto c = b;
+    c[kHeaderBytes + at] = value;
+    fix_crcs(c);
+    return decode(c).error;
+  };
+  EXPECT_EQ(broken(0, 2), Error::kBadField);   // mode
+  EXPECT_EQ(broken(1, 3), Error::kBadLength);  // 3 announced, 2 sent
+  EXPECT_EQ(broken(1, 33), Error::kBadField);  // over the maximum
+  EXPECT_EQ(broken(3, 1), Error::kBadField);   // reserved
+  EXPECT_EQ(broken(9, 0), Error::kBadField);   // the second id repeats the first (2)
+  EXPECT_EQ(broken(4, 0), Error::kBadField);   // first id 0
 }
 
 std::vector<Payload> one_of_each() {
@@ -171,7 +220,10 @@ std::vector<Payload> one_of_each() {
   sch.capture_slot = 1;
   sch.slot_owner = {0xAA, 0xBB, 0};
   TimeSyncRequest rq{5, 100};
-  return {di, sample_frame(10), st, ack, tr, c, plane, grid, sch, rq};
+  CapturePlan skip_own{CapturePlan::Mode::kAllExcept, {4}};
+  CapturePlan every{CapturePlan::Mode::kAllExcept, {}};
+  CapturePlan only{CapturePlan::Mode::kOnly, {7, 2, 0xFFFFFFFFu}};
+  return {di, sample_frame(10), st, ack, tr, c, plane, grid, sch, rq, skip_own, every, only};
 }
 
 TEST(WireCodec, EveryTypeRoundTripsExactly) {

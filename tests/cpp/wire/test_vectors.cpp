@@ -136,6 +136,9 @@ json to_json(const Payload& p) {
                {"slot_duration_ns", m.slot_duration_ns},
                {"capture_slot", m.capture_slot},
                {"slot_owner", m.slot_owner}};
+        } else if constexpr (std::is_same_v<T, CapturePlan>) {
+          j = {{"mode", m.mode == CapturePlan::Mode::kOnly ? "only" : "all_except"},
+               {"emitter_tracks", m.emitter_tracks}};
         }
         return j;
       },

@@ -2,8 +2,8 @@
 //
 // The byte layout of each message is in sdk/wire/PROTOCOL.md; this header holds the
 // decoded (SI unit) form. Module -> host: DeviceInfo, DotFrame (pt::DotFrame), Status,
-// TimeSyncResponse, Ack. Host -> module: Config, Surface, SlotSchedule (authenticated),
-// TimeSyncRequest, Ack. Times are nanoseconds of the sender's monotonic clock.
+// TimeSyncResponse, Ack. Host -> module: Config, Surface, SlotSchedule, CapturePlan
+// (authenticated), TimeSyncRequest, Ack. Times are nanoseconds of the sender's monotonic clock.
 #pragma once
 
 #include <array>
@@ -39,6 +39,7 @@ inline constexpr std::size_t kMaxLockBands = 32;        // bands one lock label 
 inline constexpr std::size_t kMaxDistortion = 8;        // distortion coefficients in DeviceInfo
 inline constexpr std::size_t kCameraModelChars = 24;    // NUL-padded ASCII
 inline constexpr std::size_t kMaxSlots = 16;            // slots in a superframe
+inline constexpr std::size_t kMaxPlanTracks = 32;       // emitter tracks one capture plan lists
 inline constexpr std::size_t kMaxDepthCells = 8000;     // depth grid cells (cols * rows)
 inline constexpr uint16_t kMaxImageDim = 2048;          // pixel coordinates are < 2048
 
@@ -55,6 +56,7 @@ enum class MsgType : uint8_t {
   kSurface = 0x11,
   kSlotSchedule = 0x12,
   kTimeSyncRequest = 0x13,
+  kCapturePlan = 0x14,
 };
 
 // True for the host -> module types that change the module and so must be authenticated.
@@ -158,6 +160,17 @@ struct SlotSchedule {
   std::vector<uint64_t> slot_owner;  // slot_count device ids, 0 = slot unused
 };
 
+// Which emitters a module locked on to free-running emitters spends its frames on.
+// Ids are the module's own emitter tracks (its dot frames' lock labels, >= 1).
+struct CapturePlan {
+  enum class Mode : uint8_t {
+    kAllExcept = 0,  // every emitter the module sees except the listed (none listed: all)
+    kOnly = 1,       // only the listed ones (at least one listed)
+  };
+  Mode mode = Mode::kAllExcept;
+  std::vector<uint32_t> emitter_tracks;  // at most kMaxPlanTracks, each >= 1, no repeats
+};
+
 struct TimeSyncRequest {
   uint32_t request_id = 0;
   int64_t t1_host_ns = 0;  // host clock when the request left
@@ -171,7 +184,7 @@ struct TimeSyncResponse {
 };
 
 using Payload = std::variant<DeviceInfo, DotFrame, Status, Ack, TimeSyncResponse, Config, Surface,
-                             SlotSchedule, TimeSyncRequest>;
+                             SlotSchedule, TimeSyncRequest, CapturePlan>;
 
 struct AuthTrailer {
   uint64_t counter = 0;
