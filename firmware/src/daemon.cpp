@@ -229,6 +229,7 @@ Daemon::Daemon(const DaemonOptions& opt, DaemonConfig config, std::unique_ptr<Fr
   }
   hc.counter_file = cfg_.counter_file;
   hc.reset_counter = opt_.reset_auth_counter;
+  hc.free_running_lock = cfg_.lock.free_running();
   settings_.detector = cfg_.detector;
   settings_.max_dots = cfg_.max_dots;
   settings_.exposure_us = cfg_.camera.exposure_us;
@@ -451,6 +452,8 @@ void Daemon::apply(HostChanges ch) {
     settings_ = s;
     PT_INFO("config from host applied");
   }
+  // After the settings: an exposure change restarts the lock, which drops a plan.
+  if (ch.capture_plan && emitter_lock_) emitter_lock_->set_capture_plan(*ch.capture_plan);
 }
 
 void Daemon::on_bad_frame(const std::string& error, int64_t now_ns) {

@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <string>
 
+#include "log.h"
 #include "patterntrack/wire/messages.h"
 #include "sources/camera_timing.h"
 
@@ -41,11 +43,11 @@ FrameMetadata lock_metadata(const SourceFrame& f) {
   return md;
 }
 
-LockLabel wire_lock_label(const LockOutput& out) {
+LockLabel wire_lock_label(const LockOutput& out, uint32_t id_base) {
   LockLabel l;
   const FrameLabel& f = out.frame;
   if (f.emitter > 0 && f.emission_index >= 0) {
-    l.emitter = static_cast<uint32_t>(f.emitter);
+    l.emitter = static_cast<uint32_t>(f.emitter) + id_base;
     l.emission_index = f.emission_index;
     l.predicted_start_ns = static_cast<int64_t>(std::llround(f.predicted_start_ns));
     l.caught = f.caught;
@@ -70,7 +72,7 @@ LockLabel wire_lock_label(const LockOutput& out) {
     w.last_row_px = static_cast<float>(b->band.last_row_px);
     w.several = b->band.several;
     if (b->emitter > 0 && b->emission_index >= 0) {
-      w.emitter = static_cast<uint32_t>(b->emitter);
+      w.emitter = static_cast<uint32_t>(b->emitter) + id_base;
       w.emission_index = b->emission_index;
     }
     if (!l.bands.empty() && w.first_row_px <= l.bands.back().last_row_px + kRowStep) {
@@ -94,8 +96,46 @@ EmitterLockStage::EmitterLockStage(const DaemonConfig& config, uint32_t exposure
 
 void EmitterLockStage::restart(uint32_t exposure_us) {
   config_.exposure_ns = int64_t{exposure_us} * 1000;
+  const bool had_plan = !lock_->peer_filter().emitter_ids.empty();
   lock_ = std::make_unique<PassiveLock>(config_);
   locked_ = false;
+  id_base_ = highest_id_;
+  logged_unmet_ = false;
+  if (had_plan) {
+    PT_INFO("capture plan dropped: the lock restarted, its emitter tracks start again from "
+            << id_base_ + 1 << "; following every emitter");
+  }
+}
+
+void EmitterLockStage::set_capture_plan(const wire::CapturePlan& plan) {
+  PeerFilter filter;
+  filter.only_listed = plan.mode == wire::CapturePlan::Mode::kOnly;
+  std::string listed;
+  for (uint32_t id : plan.emitter_tracks) {
+    listed += (listed.empty() ? "" : ", ") + std::to_string(id);
+    // Ids of an earlier lock (or never sent) name no emitter of this one.
+    if (id > id_base_ && id <= highest_id_) filter.emitter_ids.push_back(int(id - id_base_));
+  }
+  if (filter.only_listed && filter.emitter_ids.empty()) filter.emitter_ids.push_back(-1);
+  lock_->set_peer_filter(std::move(filter));
+  logged_unmet_ = false;
+  if (plan.emitter_tracks.empty()) {
+    PT_INFO("capture plan: every emitter");
+  } else {
+    PT_INFO("capture plan: " << (plan.mode == wire::CapturePlan::Mode::kOnly ? "only" : "all but")
+                             << " emitter tracks " << listed);
+  }
+  log_plan_state();
+}
+
+void EmitterLockStage::log_plan_state() {
+  const bool unmet = plan_unmet();
+  if (unmet && !logged_unmet_) {
+    PT_INFO("capture plan: none of its emitter tracks is tracked; following every emitter");
+  } else if (!unmet && logged_unmet_) {
+    PT_INFO("capture plan: a listed emitter track is tracked again; following the plan");
+  }
+  logged_unmet_ = unmet;
 }
 
 std::vector<LockSteering> EmitterLockStage::start_triggers(int64_t now_ns) {
@@ -110,8 +150,11 @@ LockSteering EmitterLockStage::on_frame(const SourceFrame& source_frame, DotFram
   rows_.clear();
   for (const Dot& d : frame->dots) rows_.push_back(d.v_px);
   const LockOutput out = lock_->on_frame(lock_metadata(source_frame), rows_);
-  frame->lock = wire_lock_label(out);
+  frame->lock = wire_lock_label(out, id_base_);
   locked_ = frame->lock->locked;
+  highest_id_ = std::max(highest_id_, frame->lock->emitter);
+  for (const LockBand& b : frame->lock->bands) highest_id_ = std::max(highest_id_, b.emitter);
+  log_plan_state();
   LockSteering s;
   if (config_.geometry.rolling_shutter) {
     s.frame_duration_ns = out.next_frame_duration_ns;

@@ -11,6 +11,13 @@
 // (global shutter, IMX296). A source that cannot be steered (a capture
 // folder) still gets its frames' bands labelled once the lock tracks pulses;
 // its frames stay "sweeping" (emitter 0), as nothing can aim them.
+//
+// The host's capture plan (wire capture_plan) picks the emitters the lock
+// interleaves: every one seen but the listed (the module's own phone), or
+// only the listed. Its ids are the labels' emitter tracks. A lock restart
+// (camera restart, exposure change) starts new tracks, so it drops the plan;
+// labels then count on from the highest id sent before (an id never names
+// two emitters in one run), and the host names the new tracks again.
 #pragma once
 
 #include <cstdint>
@@ -19,6 +26,7 @@
 #include "config.h"
 #include "passive_lock.h"
 #include "patterntrack/dot_frame.h"
+#include "patterntrack/wire/messages.h"
 #include "sources/frame_source.h"
 
 namespace pt::fw {
@@ -29,9 +37,10 @@ PassiveLockConfig passive_lock_config(const DaemonConfig& config, uint32_t expos
 // The lock's view of one source frame.
 FrameMetadata lock_metadata(const SourceFrame& frame);
 
-// The wire form of the lock's output: ids -1 become 0, at most
-// wire::kMaxLockBands bands (the fullest kept), bands whose rows touch merged.
-LockLabel wire_lock_label(const LockOutput& output);
+// The wire form of the lock's output: ids -1 become 0, others id_base added,
+// at most wire::kMaxLockBands bands (the fullest kept), bands whose rows touch
+// merged.
+LockLabel wire_lock_label(const LockOutput& output, uint32_t id_base = 0);
 
 struct LockSteering {
   int64_t frame_duration_ns = 0;  // rolling: request with this frame's buffer (0: none)
@@ -51,14 +60,24 @@ class EmitterLockStage {
   LockSteering on_frame(const SourceFrame& source_frame, DotFrame* frame);
   // The camera restarted (its sequence starts again) or the exposure changed.
   void restart(uint32_t exposure_us);
+  // Follows the host's plan from the next planned frame on; nothing is kept
+  // beyond this lock (a restart follows every emitter again).
+  void set_capture_plan(const wire::CapturePlan& plan);
+  // "Only the listed" and none of them is tracked: every emitter is followed.
+  bool plan_unmet() const { return lock_->peer_filter_unmet(); }
   bool locked() const { return locked_; }
   const PassiveLock& lock() const { return *lock_; }
 
  private:
+  void log_plan_state();
+
   PassiveLockConfig config_;
   std::unique_ptr<PassiveLock> lock_;
   std::vector<double> rows_;
   bool locked_ = false;
+  uint32_t id_base_ = 0;     // wire id = lock id + id_base_ (grows at each restart)
+  uint32_t highest_id_ = 0;  // highest wire id labelled so far
+  bool logged_unmet_ = false;
 };
 
 }  // namespace pt::fw

@@ -264,6 +264,15 @@ wire::Error HostControl::queue_change(const wire::Message& msg, std::string* why
     }
     std::lock_guard<std::mutex> lock(mutex_);
     pending_.schedule = sl;
+  } else if (const auto* plan = std::get_if<wire::CapturePlan>(&msg.payload)) {
+    if (!opt_.free_running_lock) {
+      *why =
+          "a capture plan needs lock.emitters \"free-running\" (this module has no emitter "
+          "tracks to choose from)";
+      return wire::Error::kRejected;
+    }
+    std::lock_guard<std::mutex> lock(mutex_);
+    pending_.capture_plan = *plan;
   }
   return wire::Error::kOk;
 }

@@ -2,13 +2,15 @@
 // the processing thread.
 //
 // TimeSyncRequest is answered at once (t2 = reception, t3 = reply, module
-// clock). Config, Surface and SlotSchedule must carry a valid HMAC tag from
+// clock). Config, Surface, SlotSchedule and CapturePlan must carry a valid HMAC tag from
 // the pairing key with a counter above the last accepted one (AuthVerifier).
 // The new counter is made durable in counter_file (auth_counter.h) before the
 // change is queued and acked: a change whose counter cannot be stored is
 // refused (Ack kRejected), so a replay after a restart is always refused.
 // A host Config is turned into the module settings it asks for and checked
-// before it is acked. Every authenticated message gets an Ack (applied or why
+// before it is acked. A CapturePlan is refused (kRejected, the reason logged)
+// unless the module locks on to free-running emitters; nothing of it is kept
+// across restarts. Every authenticated message gets an Ack (applied or why
 // not). Refused and undecodable messages are logged at a bounded rate with
 // counts (LogLimiter). Accepted changes wait in a mutex-protected mailbox until
 // take() on the processing thread.
@@ -55,6 +57,7 @@ struct HostChanges {
   std::optional<HostSettings> settings;
   std::optional<Surface> surface;
   std::optional<SlotSchedule> schedule;
+  std::optional<wire::CapturePlan> capture_plan;  // the latest one
 };
 
 // Reads a 32-byte key: raw bytes, or 64 hex digits (whitespace ignored).
@@ -68,6 +71,8 @@ struct HostControlOptions {
   // instead of refusing to start.
   bool reset_counter = false;
   HostSettings settings;  // the start-up settings
+  // lock.emitters "free-running": the passive lock runs, a CapturePlan applies.
+  bool free_running_lock = false;
 };
 
 class HostControl {

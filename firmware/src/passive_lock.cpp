@@ -324,12 +324,24 @@ int64_t PassiveLock::emission_index(const EmitterInfo& e, int track_id, int64_t 
 }
 
 std::vector<int> PassiveLock::active_peers() const {
+  const std::vector<int>& ids = filter_.emitter_ids;
   std::vector<int> out;
   for (const EmitterInfo& e : emitters_) {
-    if (peers_.empty() || std::find(peers_.begin(), peers_.end(), e.id) != peers_.end())
-      out.push_back(e.id);
+    const bool listed = std::find(ids.begin(), ids.end(), e.id) != ids.end();
+    if (listed == filter_.only_listed) out.push_back(e.id);
+  }
+  if (out.empty() && filter_.only_listed) {
+    for (const EmitterInfo& e : emitters_) out.push_back(e.id);
   }
   return out;
+}
+
+bool PassiveLock::peer_filter_unmet() const {
+  if (!filter_.only_listed) return false;
+  const std::vector<int>& ids = filter_.emitter_ids;
+  return std::none_of(emitters_.begin(), emitters_.end(), [&](const EmitterInfo& e) {
+    return std::find(ids.begin(), ids.end(), e.id) != ids.end();
+  });
 }
 
 int PassiveLock::pick_track(const EmitterInfo& e) const {

@@ -11,7 +11,7 @@
 //      missing too, once the cycle was swept), any other pulse is a phone of
 //      its own,
 //   4. plans a later frame: which peer it should catch (peers interleaved
-//      round-robin) and the control that puts that peer's pulse in the
+//      round-robin, as the peer filter allows) and the control that puts that peer's pulse in the
 //      exposure: the frame duration to request with this frame's buffer
 //      (rolling shutter, OV5647: the request shows control delay frames
 //      later, measured from the echoed FrameDuration) or the next exposure
@@ -91,6 +91,12 @@ struct BandLabel {
   int64_t emission_index = -1;
 };
 
+// Which emitters the lock interleaves (round-robin), by emitter id.
+struct PeerFilter {
+  bool only_listed = false;      // false: every emitter seen except the listed
+  std::vector<int> emitter_ids;  // ids not (or no longer) tracked are not followed
+};
+
 struct LockOutput {
   int64_t next_frame_duration_ns = 0;  // rolling: request with this frame's buffer (0: none)
   int64_t next_exposure_ns = 0;        // exposure to request / to trigger
@@ -112,8 +118,17 @@ class PassiveLock {
   LockOutput on_frame(const FrameMetadata& md, const std::vector<double>& dot_rows_px);
   int64_t first_trigger_ns(int64_t now_ns);
 
-  // Restrict the peers (emitter ids) to interleave; empty: every emitter seen.
-  void set_peers(std::vector<int> emitter_ids) { peers_ = std::move(emitter_ids); }
+  // Which emitters to interleave. "Only the listed" with none of them tracked
+  // follows every emitter seen instead (peer_filter_unmet()), so the frames
+  // still catch pulses; with no emitter to follow the lock sweeps.
+  void set_peer_filter(PeerFilter filter) { filter_ = std::move(filter); }
+  // Only these emitter ids (empty: every emitter seen).
+  void set_peers(std::vector<int> emitter_ids) {
+    set_peer_filter({!emitter_ids.empty(), std::move(emitter_ids)});
+  }
+  const PeerFilter& peer_filter() const { return filter_; }
+  // The filter lists only emitters none of which is tracked now.
+  bool peer_filter_unmet() const;
   const std::vector<EmitterInfo>& emitters() const { return emitters_; }
   const EmitterTrack* track(int id) const;
   std::optional<int> control_delay_frames() const { return delay_.delay_frames(); }
@@ -156,7 +171,7 @@ class PassiveLock {
   ControlDelayEstimator delay_;
   std::vector<EmitterTrack> tracks_;
   std::vector<EmitterInfo> emitters_;
-  std::vector<int> peers_;
+  PeerFilter filter_;
   int next_track_id_ = 1;
   uint64_t plans_ = 0;    // frames planned (interleaving counter)
   uint32_t sweep_state_;  // xorshift state of the sweep offsets

@@ -8,6 +8,7 @@
 #include <atomic>
 #include <cmath>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -76,6 +77,7 @@ class TimingModelSource : public FrameSource, public TriggerSink {
 
   NextStatus next(SourceFrame* out, int, std::string* error) override {
     if (delivered_ >= frames_) return NextStatus::kEnd;
+    if (before_frame_) before_frame_(delivered_);
     sim::SimFrame f;
     if (params_.geometry.rolling_shutter) {
       f = model_.next_frame();
@@ -107,6 +109,8 @@ class TimingModelSource : public FrameSource, public TriggerSink {
   }
 
   std::shared_ptr<const LitFrames> truth() const { return lit_; }
+  // Called on the daemon's thread before each frame (frames delivered so far).
+  void before_frame(std::function<void(int)> hook) { before_frame_ = std::move(hook); }
 
  private:
   void render(const sim::SimFrame& f) {
@@ -151,6 +155,7 @@ class TimingModelSource : public FrameSource, public TriggerSink {
   int64_t frame_ns_, exposure_ns_;
   int64_t start_ns_ = 10'000'000'000;
   bool steerable_;
+  std::function<void(int)> before_frame_;
   uint32_t current_ = 0;
   std::vector<uint8_t> image_;
   CameraModel camera_model_;
@@ -354,6 +359,117 @@ TEST(EmitterLockDaemon, WireLabelMergesTouchingBandsAndCapsTheirNumber) {
   sweeping.frame.caught = true;  // no emitter: nothing of it goes out
   EXPECT_EQ(wire_lock_label(sweeping).emitter, 0u);
   EXPECT_FALSE(wire_lock_label(sweeping).caught);
+}
+
+std::vector<json> read_frames(const std::string& path) {
+  std::vector<json> frames;
+  std::ifstream in(path);
+  for (std::string line; std::getline(in, line);) {
+    if (line.empty() || line.back() != '}') break;  // a line still being written
+    json j = json::parse(line);
+    if (j["type"] == "dot_frame") frames.push_back(std::move(j));
+  }
+  return frames;
+}
+
+// The phone each emitter track's locked frames caught most (the truth stands
+// in for the host's peer identity).
+std::map<int, int> phone_of_tracks(const std::vector<json>& frames, const LitFrames& lit) {
+  std::map<int, std::map<int, int>> votes;
+  for (const json& f : frames) {
+    const json& l = f["lock"];
+    if (!l["locked"].get<bool>()) continue;
+    for (const json& b : l["bands"]) {
+      if (b["emitter"] != l["emitter"]) continue;
+      const auto it = lit.find(f["sequence"].get<uint32_t>());
+      if (it != lit.end()) ++votes[l["emitter"]][band_truth(b, it->second).first];
+    }
+  }
+  std::map<int, int> out;
+  for (const auto& [emitter, phones] : votes) {
+    int most = 0;
+    for (const auto& [p, c] : phones)
+      if (c > most) most = c, out[emitter] = p;
+  }
+  return out;
+}
+
+TEST(EmitterLockDaemon, ACapturePlanWithoutTheOwnPhoneSpendsTheFramesOnThePeer) {
+  // Two phones on the table: phone 0 carries the module, phone 1 is its peer.
+  const sim::CameraTimingParams cam = sim::ov5647_vga_mode();
+  auto src = std::make_unique<TimingModelSource>(
+      cam,
+      std::vector{phone(18, 10'000'000'000 - 4'000'000), phone(-27, 10'000'000'000 - 12'500'000)},
+      450, 33'333'333, 1'000'000, true);
+  const auto truth = src->truth();
+  TimingModelSource* source = src.get();
+  test::TempDir dir;
+  DaemonOptions opt;
+  opt.source = "timing-model";
+  opt.link = "jsonl:" + dir.file("frames.jsonl");
+  constexpr int kPlanAt = 150;
+  uint32_t own_track = 0;
+  {
+    Daemon d(opt, lock_config(cam), std::move(src));
+    // At frame 150 the host names the tracks (here from the truth) and sends
+    // the plan that leaves out the module's own phone.
+    source->before_frame([&](int delivered) {
+      if (delivered != kPlanAt) return;
+      for (const auto& [track, p] : phone_of_tracks(read_frames(dir.file("frames.jsonl")), *truth))
+        if (p == 0) own_track = static_cast<uint32_t>(track);
+      if (own_track == 0) return;
+      HostChanges ch;
+      ch.capture_plan = wire::CapturePlan{wire::CapturePlan::Mode::kAllExcept, {own_track}};
+      d.apply(std::move(ch));
+    });
+    std::atomic<bool> stop{false};
+    EXPECT_EQ(d.run(stop), 0);
+  }
+  ASSERT_NE(own_track, 0u) << "no locked frame caught the own phone before the plan";
+  const std::vector<json> frames = read_frames(dir.file("frames.jsonl"));
+  ASSERT_GE(frames.size(), 440u);
+  const std::map<int, int> phone_of = phone_of_tracks(frames, *truth);
+  int before_peer = 0, after_peer = 0, after_own = 0;
+  for (std::size_t i = 60; i < frames.size(); ++i) {
+    const json& l = frames[i]["lock"];
+    const auto it = phone_of.find(l["emitter"].get<int>());
+    const int p = it == phone_of.end() ? -1 : it->second;
+    if (static_cast<int>(i) < kPlanAt) {
+      before_peer += p == 1 && l["locked"].get<bool>();
+    } else if (static_cast<int>(i) >= kPlanAt + 15) {  // the frames planned before it
+      after_peer += p == 1 && l["locked"].get<bool>();
+      after_own += l["emitter"].get<uint32_t>() == own_track;
+    }
+  }
+  const double before = before_peer / double(kPlanAt - 60);
+  const double after = after_peer / double(frames.size() - kPlanAt - 15);
+  EXPECT_EQ(after_own, 0) << "the own phone's track was still aimed at";
+  EXPECT_GE(after, 0.85) << "share of frames locked on the peer after the plan";
+  EXPECT_GT(after, before + 0.2) << "before the plan: " << before;
+}
+
+TEST(EmitterLockDaemon, ThePlanNamesTracksOfThisLockOnly) {
+  const DaemonConfig c = lock_config(sim::ov5647_vga_mode());
+  EmitterLockStage stage(c, c.camera.exposure_us);
+  // No track has been labelled yet: the listed id names nothing, so "only"
+  // it is unmet and every emitter is followed.
+  stage.set_capture_plan({wire::CapturePlan::Mode::kOnly, {4}});
+  EXPECT_TRUE(stage.plan_unmet());
+  stage.set_capture_plan({wire::CapturePlan::Mode::kAllExcept, {}});
+  EXPECT_FALSE(stage.plan_unmet());
+  stage.set_capture_plan({wire::CapturePlan::Mode::kOnly, {4}});
+  stage.restart(c.camera.exposure_us);  // a restart drops the plan
+  EXPECT_FALSE(stage.plan_unmet());
+  LockOutput out;
+  out.frame.emitter = 2;
+  out.frame.emission_index = 7;
+  BandLabel b;
+  b.emitter = 3;
+  b.emission_index = 1;
+  out.bands.push_back(b);
+  const LockLabel l = wire_lock_label(out, 10);
+  EXPECT_EQ(l.emitter, 12u);
+  EXPECT_EQ(l.bands.at(0).emitter, 13u);
 }
 
 }  // namespace

@@ -26,12 +26,14 @@ wire::AuthKey test_key(uint8_t seed) {
 }
 
 std::unique_ptr<HostControl> make_host(std::optional<wire::AuthKey> key,
-                                       const std::string& counter_file, bool reset = false) {
+                                       const std::string& counter_file, bool reset = false,
+                                       bool free_running_lock = false) {
   HostControlOptions o;
   o.module_id = kModule;
   o.key = key;
   o.counter_file = counter_file;
   o.reset_counter = reset;
+  o.free_running_lock = free_running_lock;
   return std::make_unique<HostControl>(std::move(o));
 }
 
@@ -134,6 +136,54 @@ TEST(HostControl, AuthenticatedScheduleAndSurfaceAreAppliedTamperedAndReplayedAr
   }
   EXPECT_EQ(ok_acks, 2);
   EXPECT_GE(refused, 2);
+}
+
+// Acks in the order sent: (type, code, ref).
+std::vector<wire::Ack> acks_of(Link& link, Capture* cap) {
+  std::vector<wire::Ack> out;
+  for (const auto& msg : drain(link, cap))
+    if (const auto* a = std::get_if<wire::Ack>(&msg.payload)) out.push_back(*a);
+  return out;
+}
+
+TEST(HostControl, CapturePlanAppliesOnlyToAFreeRunningLockAndIsNotReplayed) {
+  const wire::AuthKey key = test_key(3);
+  test::TempDir d;
+  auto free_running = make_host(key, d.file("counter"), false, true);
+  auto cap = std::make_unique<Capture>();
+  Capture* raw = cap.get();
+  Link link(std::move(cap), LinkParams{}, LinkKind::kUdp,
+            make_wire_encoder(WireFraming::kDatagram, 0));
+  link.start(nullptr);
+  wire::AuthSigner signer(key, 500);
+  const wire::CapturePlan skip_own{wire::CapturePlan::Mode::kAllExcept, {3}};
+  std::vector<uint8_t> m1, m2, m3;
+  ASSERT_EQ(signer.encode(kModule, skip_own, m1), wire::Error::kOk);
+  free_running->on_message(link, m1.data(), m1.size(), 1);
+  HostChanges ch = free_running->take();
+  ASSERT_TRUE(ch.capture_plan);
+  EXPECT_EQ(ch.capture_plan->mode, wire::CapturePlan::Mode::kAllExcept);
+  EXPECT_EQ(ch.capture_plan->emitter_tracks, std::vector<uint32_t>{3});
+  free_running->on_message(link, m1.data(), m1.size(), 2);  // replayed
+  EXPECT_FALSE(free_running->take().capture_plan);
+  // Unsigned: refused before it is looked at.
+  ASSERT_EQ(wire::encode(kModule, skip_own, m2), wire::Error::kOk);
+  free_running->on_message(link, m2.data(), m2.size(), 3);
+  EXPECT_FALSE(free_running->take().capture_plan);
+  // A module without the passive lock has no tracks to choose from: rejected.
+  auto controlled = make_host(key, d.file("counter2"), false, false);
+  ASSERT_EQ(signer.encode(kModule, skip_own, m3), wire::Error::kOk);
+  controlled->on_message(link, m3.data(), m3.size(), 4);
+  EXPECT_FALSE(controlled->take().capture_plan);
+  const auto acks = acks_of(link, raw);
+  ASSERT_EQ(acks.size(), 4u);
+  for (const wire::Ack& a : acks) EXPECT_EQ(a.acked_type, wire::MsgType::kCapturePlan);
+  EXPECT_EQ(acks[0].code, wire::Error::kOk);
+  EXPECT_EQ(acks[0].ref, 500u);
+  EXPECT_EQ(acks[1].code, wire::Error::kAuthReplay);
+  EXPECT_EQ(acks[2].code, wire::Error::kAuthMissing);
+  EXPECT_EQ(acks[3].code, wire::Error::kRejected);
+  EXPECT_EQ(acks[3].ref, 501u);
 }
 
 TEST(HostControl, TimeSyncIsAnsweredAndUnpairedModulesRefuseChanges) {

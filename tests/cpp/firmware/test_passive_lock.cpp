@@ -1,11 +1,13 @@
 // The passive lock in closed loop with the camera and emitter timing models:
 // acquisition from random start phases, the mode's minimum frame length,
-// reacquisition after the emitter goes away, drift over minutes.
+// reacquisition after the emitter goes away, drift over minutes, the peer
+// filter (the host's capture plan).
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 #include "lock_simulation.h"
@@ -50,6 +52,66 @@ TEST(PassiveLock, LocksFromRandomStartPhases) {
       EXPECT_GE(within_30, 11) << sim::camera_name(cam) << ", " << sim::order_name(order);
     }
   }
+}
+
+struct PeerShare {
+  int frames = 0;
+  int on_own = 0;         // frames steered at phone 0 (the module's own phone)
+  int clean_on_peer = 0;  // frames that caught a clean pulse of phone 1
+};
+
+// Two phones in view, phone 0 the module's own. With skip_own the filter leaves
+// out the own phone's emitter tracks, named once a second from the truth (as the
+// host names them and sends a new plan when a new track turns out to be the own
+// phone). Counted: 10 s after the first 2.5 s.
+PeerShare two_phone_share(CameraKind cam, uint32_t seed, bool skip_own) {
+  sim::LockSimulation loop(sim::standard_scenario(cam, EmissionOrder::kOnePhasePerCycle, 2, seed));
+  PeerShare r;
+  for (int n = 0; n < 375; ++n) {
+    if (skip_own && n % 30 == 29) {
+      PeerFilter f;
+      for (const EmitterInfo& e : loop.lock().emitters())
+        if (loop.true_emitter_of(e.id) == 0) f.emitter_ids.push_back(e.id);
+      loop.lock().set_peer_filter(f);
+    }
+    const sim::FrameRecord f = loop.step();
+    if (n < 75) continue;
+    ++r.frames;
+    r.on_own += f.true_emitter == 0;
+    r.clean_on_peer += f.true_emitter == 1 && f.clean;
+  }
+  return r;
+}
+
+// Rolling shutter only: on the IMX296 the tracks churn in some seeds once the
+// own phone is left out (the peer's track is lost and found again every few
+// frames; docs/emitter-lock.md, "Reading the figures").
+TEST(PassiveLock, PeerFilterLeavingOutTheOwnPhoneSpendsTheFramesOnThePeer) {
+  for (CameraKind cam : {CameraKind::kOv5647, CameraKind::kOv5647Vga}) {
+    for (uint32_t seed = 1; seed <= 3; ++seed) {
+      const PeerShare all = two_phone_share(cam, seed, false);
+      const PeerShare planned = two_phone_share(cam, seed, true);
+      SCOPED_TRACE(std::string(sim::camera_name(cam)) + ", seed " + std::to_string(seed));
+      // Round-robin over both phones: about half the frames go to the own phone.
+      EXPECT_GE(all.on_own, all.frames / 3);
+      EXPECT_LE(planned.on_own, planned.frames / 50);
+      EXPECT_GT(planned.clean_on_peer, all.clean_on_peer);
+    }
+  }
+}
+
+TEST(PassiveLock, OnlyListedEmittersNoneTrackedFollowsEveryEmitter) {
+  sim::LockSimulation loop(
+      sim::standard_scenario(CameraKind::kImx296, EmissionOrder::kOnePhasePerCycle, 2, 4));
+  for (int n = 0; n < 60; ++n) loop.step();
+  ASSERT_EQ(loop.lock().emitters().size(), 2u);
+  loop.lock().set_peers({999});  // no such track
+  EXPECT_TRUE(loop.lock().peer_filter_unmet());
+  int steered = 0;
+  for (int n = 0; n < 90; ++n) steered += loop.step().output.frame.emitter > 0;
+  EXPECT_GE(steered, 80) << "the lock swept instead of following the emitters it sees";
+  loop.lock().set_peers({loop.lock().emitters().front().id});
+  EXPECT_FALSE(loop.lock().peer_filter_unmet());
 }
 
 TEST(PassiveLock, GroupsATrainWhoseSweepMissedAPulse) {
