@@ -60,6 +60,23 @@ def _surface_message(n: np.ndarray, d: float, surface_id: int):
     return s
 
 
+def _plan_capture(host, planner, module_id: int, track: int, phone_of_track, own_phone) -> None:
+    """Sends the module a capture plan that leaves out its own phone's emitter tracks
+    once they are named (and again when they change)."""
+    from patterntrack.links.capture_plan import describe
+
+    plan = planner.observe(module_id, track, phone_of_track, own_phone)
+    if plan is None:
+        return
+    try:
+        host.send_signed(module_id, plan)
+    except (KeyError, LinkError, OSError, ValueError) as e:
+        print(f"warning: module {module_id:016x}: capture plan not sent: {e}")
+    planner.sent(module_id, plan)
+    print(f"module {module_id:016x}: capture plan: {describe(plan)} "
+          f"(its own phone {own_phone})")  # fmt: skip
+
+
 def run(args) -> int:
     model, T_dp = peer_model(args.peer_phone)
     if not args.no_serve:
@@ -96,6 +113,10 @@ def run(args) -> int:
     surface_id = 0
     warned = False
     announced: set[int] = set()  # free-running modules already named
+    from patterntrack.links import OwnEmitterPlanner
+    from patterntrack.wire import type_name as wire_type_name
+
+    planner = OwnEmitterPlanner()
     start = time.monotonic()
     try:
         while time.monotonic() < end:
@@ -127,7 +148,10 @@ def run(args) -> int:
                         print(f"module {dots.module_id:016x}: free-running emitters (lock "
                               "labels): one tracker per emitter track")  # fmt: skip
                     for pose in loop.update(dots, T_wp):
-                        names.name(pose)
+                        phone_of_track = names.name(pose)
+                        if pose.emitter_track is not None and phone is not None:
+                            _plan_capture(s, planner, dots.module_id, pose.emitter_track,
+                                          phone_of_track, phone.observer)  # fmt: skip
                         show(pose)
                         publish(server, pose, pose.t + mono_to_unix)
             if not warned and time.monotonic() - start > 5 and not any(s.heard for s in sources):
@@ -152,8 +176,14 @@ def run(args) -> int:
         print(f"  no pose: {why} ({n} frames)")
     if split := loop.describe_split():
         print(split)
-    rejected = sum(len([a for _, a in s.acks if int(a.code) != 0]) for s in sources)
-    if rejected:
-        print(f"warning: the module refused {rejected} surface messages: run "
-              "`patterntrack pair --verify ID`")  # fmt: skip
+    refused: dict[str, int] = {}
+    for s in sources:
+        for _, a in s.acks:
+            if int(a.code) != 0:
+                kind = wire_type_name(a.acked_type)
+                refused[kind] = refused.get(kind, 0) + 1
+    for kind, n in sorted(refused.items()):
+        hint = ("the module does not lock on to free-running emitters"
+                if kind == "capture_plan" else "run `patterntrack pair --verify ID`")  # fmt: skip
+        print(f"warning: the module refused {n} {kind} messages: {hint}")
     return 0

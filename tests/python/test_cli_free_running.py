@@ -250,6 +250,36 @@ def test_track_serves_the_emitter_track_and_emission_index(capsys):
     assert "frames fed with the module's timing label" in text
 
 
+class OwnPhoneNames:
+    """Stands in for PhoneNames: names EMITTER's track as the observer phone "alice"
+    (the module's own emitter), every other track unknown."""
+
+    def add_phone(self, *args) -> None:
+        pass
+
+    def name(self, pose):
+        pose.phone = "alice" if pose.emitter_track == EMITTER else None
+        return pose.phone
+
+
+@needs_tracker
+def test_track_sends_a_plan_that_leaves_out_the_modules_own_emitter(monkeypatch, capsys):
+    monkeypatch.setattr("patterntrack_cli.track.PhoneNames", OwnPhoneNames)
+    port = free_port()
+    mod = labelling_module(port)
+    try:
+        rc = cli.main(["track", "--phone-name", "alice", "--phone-port", str(free_port()),
+                       "--no-serve", "--duration", "3", "--print-rate", "0"])  # fmt: skip
+    finally:
+        mod.stop()
+    text = capsys.readouterr().out
+    assert rc == 0
+    plans = [p for p in mod.applied if isinstance(p, wire.CapturePlan)]
+    # Sent once: the own track's id did not change.
+    assert [(p.mode, p.emitter_tracks) for p in plans] == [("all_except", [EMITTER])]
+    assert f"capture plan: every emitter but tracks {EMITTER} (its own phone alice)" in text
+
+
 def test_capture_folder_run_with_the_passive_lock_labels_frames(tmp_path, capsys):
     from test_cli_pair import native_daemon
 

@@ -45,8 +45,8 @@ def capture(tmp_path_factory):
     return binary, out
 
 
-def start(binary, capture_dir, link_spec, tmp_path, key=True, sim=None):
-    cfg = {"module_id": MODULE} | ({"sim": sim} if sim else {})
+def start(binary, capture_dir, link_spec, tmp_path, key=True, sim=None, extra=None):
+    cfg = {"module_id": MODULE} | ({"sim": sim} if sim else {}) | (extra or {})
     if key:
         (tmp_path / "key").write_text(KEY.hex())
         cfg |= {"key_file": str(tmp_path / "key"), "counter_file": str(tmp_path / "counter")}
@@ -130,6 +130,48 @@ def test_firmware_sim_streams_from_the_slot_schedules_superframe_start(capture, 
         finally:
             p.terminate()
             p.communicate(timeout=10)
+
+
+def test_firmware_capture_plan_applies_only_with_free_running_emitters(capture, tmp_path):
+    from patterntrack.links import ModuleRejected
+
+    binary, capture_dir = capture
+    plan = wire.CapturePlan("all_except", [1])
+    # Paced, waiting for a slot schedule: the daemon applies host changes meanwhile.
+    sim = {"fps": 30, "start_with_schedule": True}
+    for free_running in (True, False):
+        run_dir = tmp_path / ("free" if free_running else "controlled")
+        run_dir.mkdir()
+        extra = {"lock": {"emitters": "free-running"}} if free_running else None
+        with UdpLink("127.0.0.1", 0, paired={MODULE}) as link:
+            addr = f"udp://127.0.0.1:{link.address[1]}"
+            p = start(binary, capture_dir, addr, run_dir, sim=sim, extra=extra)
+            try:
+                assert link.wait_for(lambda r: r.type == wire.MsgType.DEVICE_INFO, 10)
+                sender = AuthenticatedSender(link, MODULE, KEY)
+                if free_running:
+                    assert sender.send(plan, timeout=3).code == wire.Error.OK
+                    # The controlled-slot schedule is accepted; it steers nothing here,
+                    # only its capture slot reaches the frames' slot byte.
+                    sched = wire.SlotSchedule()
+                    sched.slot_owner, sched.slot_duration_ns = [0, MODULE], 16_666_667
+                    sched.capture_slot = 1
+                    sched.superframe_start_ns = time.monotonic_ns() + 100_000_000
+                    assert sender.send(sched, timeout=3).code == wire.Error.OK
+                    f = link.wait_for(lambda r: r.type == wire.MsgType.DOT_FRAME, 5)
+                    assert f is not None and f.payload.lock is not None
+                    assert f.payload.slot == 1
+                else:
+                    with pytest.raises(ModuleRejected, match="capture_plan: rejected") as e:
+                        sender.send(plan, timeout=3)
+                    assert e.value.code == wire.Error.REJECTED
+            finally:
+                p.terminate()
+                _, err = p.communicate(timeout=10)
+        if free_running:
+            assert "capture plan: all but emitter tracks 1" in err, err
+        else:
+            assert "capture plan needs lock.emitters" in err, err
 
 
 def test_firmware_frames_from_an_unpaired_module_are_refused(capture, tmp_path):

@@ -6,10 +6,13 @@
 - ``HidLink``: the module's USB HID gadget through hidapi; re-enumerates after unplug.
   Both build on ``DeviceLink`` (one device that comes and goes: reopen, sessions).
 - ``TimeSyncClient``: host side of the four-timestamp exchange, feeding ``wire.ClockSync``.
-- ``AuthenticatedSender``: signs config / surface / slot schedule and waits for the Ack.
+- ``AuthenticatedSender``: signs config / surface / slot schedule / capture plan and waits
+  for the Ack.
 - ``ModuleHost``: the host's end of one link: per module a time sync client (without
   waiting) and a signed sender, its acks and status; every host tool talks to modules
   through it.
+- ``OwnEmitterPlanner``: the capture plan (``wire.CapturePlan``) that keeps a
+  free-running module's frames off its own phone's emitter tracks.
 - ``emission_dots``: the dots of one emission of a labelled dot frame (free-running
   emitters, ``frame.lock``) and its timing label for the pose ``Tracker``.
 
@@ -19,6 +22,7 @@ with ``accept_any=True``.
 """
 
 from .base import Link, LinkClosed, ModuleFilter, Received
+from .capture_plan import OwnEmitterPlanner
 from .device import DeviceLink
 from .emission import EmissionDots, emission_dots
 from .hid import HidLink, NoDeviceError
@@ -39,6 +43,7 @@ __all__ = [
     "ModuleHost",
     "ModuleRejected",
     "NoDeviceError",
+    "OwnEmitterPlanner",
     "Received",
     "SerialLink",
     "TimeSyncClient",

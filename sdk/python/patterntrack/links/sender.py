@@ -1,4 +1,4 @@
-"""Authenticated host -> module messages (config, surface, slot schedule)."""
+"""Authenticated host -> module messages (config, surface, slot schedule, capture plan)."""
 
 from __future__ import annotations
 
@@ -93,4 +93,5 @@ def _type_of(payload: wire.Payload) -> wire.MsgType:
         wire.Config: wire.MsgType.CONFIG,
         wire.Surface: wire.MsgType.SURFACE,
         wire.SlotSchedule: wire.MsgType.SLOT_SCHEDULE,
+        wire.CapturePlan: wire.MsgType.CAPTURE_PLAN,
     }.get(type(payload), wire.MsgType.ACK)
