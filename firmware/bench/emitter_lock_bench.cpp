@@ -1,6 +1,6 @@
 // Passive emitter lock on the camera and emitter timing models (simulator).
 //
-//   pt_emitter_lock_bench [--seeds N] [--seconds S]
+//   pt_emitter_lock_bench [--seeds N] [--seconds S] [--section K]
 //
 // 1. Acquisition, one phone in view: frames until locked (the pulse inside
 //    the target exposure window and the lock's timing within 0.5 ms, for 10
@@ -9,7 +9,9 @@
 // 2. Two phones, S seconds: the module's own phone and its peer. Lock time,
 //    then the share of 30 FPS frames that catch a clean pulse of the peer,
 //    overall and in the seconds the two emitters overlap.
-// 3. Three and four phones interleaved: each peer's clean catches per second.
+// 3. Three, four and eight phones interleaved: each peer's clean catches per
+//    second, with every emitter seen and with the host's capture plan leaving
+//    out the module's own phone. --section K runs only section K.
 // Every figure comes from the simulator.
 #include <algorithm>
 #include <cstdio>
@@ -166,32 +168,61 @@ void two_phone_study(int seeds, int seconds) {
   }
 }
 
-void crowd_study(int seeds, int seconds) {
+// Clean catches per second of each peer (phones 1 ..) after the first second.
+// plan: the host's capture plan leaves out the module's own phone (phone 0):
+// once a second its tracks are named (the truth stands in for the host's peer
+// identity) and the lock's filter set to every emitter but those, as the host
+// re-sends the plan when the own track's id changes.
+std::vector<double> peer_rates(CameraKind cam, EmissionOrder order, int phones, uint32_t seed,
+                               int seconds, bool plan) {
   const int frames = seconds * 30;
+  auto s = pt::sim::standard_scenario(cam, order, phones, seed);
+  pt::sim::LockSimulation sim(s);
+  std::vector<int> clean(phones, 0);
+  for (int n = 0; n < frames; ++n) {
+    if (plan && n % 30 == 29) {
+      pt::fw::PeerFilter own;
+      for (const auto& e : sim.lock().emitters())
+        if (sim.true_emitter_of(e.id) == 0) own.emitter_ids.push_back(e.id);
+      sim.lock().set_peer_filter(own);
+    }
+    const pt::sim::FrameRecord f = sim.step();
+    // Counted from the second second on (the first is acquisition).
+    if (n >= 30 && f.clean && f.true_emitter >= 0) ++clean[f.true_emitter];
+  }
+  std::vector<double> rates;
+  for (int p = 1; p < phones; ++p) rates.push_back(clean[p] / (seconds - 1.0));
+  return rates;
+}
+
+void crowd_study(int seeds, int seconds) {
   std::printf(
-      "\n3. Peers interleaved, %d s (simulator), %d seeds: clean catches per second per peer\n",
+      "\n3. Peers interleaved, %d s (simulator), %d seeds: clean catches per second per peer,\n"
+      "   every emitter seen / with the capture plan leaving out the module's own phone\n",
       seconds, seeds);
-  std::printf("%-30s %-20s %7s %12s %12s\n", "camera", "emitter", "phones", "median /s",
-              "worst /s");
+  std::printf("%-30s %-20s %7s %10s %10s %10s %10s %12s %11s\n", "camera", "emitter", "phones",
+              "all med/s", "all worst", "plan med/s", "plan worst", "plan >=10/s", "plan >=1/s");
   for (CameraKind cam : {CameraKind::kOv5647, CameraKind::kImx296}) {
     for (EmissionOrder order : {EmissionOrder::kOnePhasePerCycle, EmissionOrder::kFourPhaseTrain}) {
-      for (int phones : {3, 4}) {
-        std::vector<double> rates;
+      for (int phones : {3, 4, 8}) {
+        std::vector<double> all, planned;
         for (int seed = 1; seed <= seeds; ++seed) {
-          auto s = pt::sim::standard_scenario(cam, order, phones, static_cast<uint32_t>(seed));
-          pt::sim::LockSimulation sim(s);
-          std::vector<int> clean(phones, 0);
-          for (int n = 0; n < frames; ++n) {
-            const pt::sim::FrameRecord f = sim.step();
-            // Counted from the second second on (the first is acquisition).
-            if (n >= 30 && f.clean && f.true_emitter >= 0) ++clean[f.true_emitter];
-          }
-          // Phone 0 carries the module; the others are its peers.
-          for (int p = 1; p < phones; ++p) rates.push_back(clean[p] / (seconds - 1.0));
+          for (double r :
+               peer_rates(cam, order, phones, static_cast<uint32_t>(seed), seconds, false))
+            all.push_back(r);
+          for (double r :
+               peer_rates(cam, order, phones, static_cast<uint32_t>(seed), seconds, true))
+            planned.push_back(r);
         }
-        std::printf("%-30s %-20s %7d %12.1f %12.1f\n", pt::sim::camera_name(cam),
-                    pt::sim::order_name(order), phones, percentile(rates, 0.5),
-                    percentile(rates, 0.0));
+        auto share_at = [&](double rate) {
+          const auto n =
+              std::count_if(planned.begin(), planned.end(), [rate](double r) { return r >= rate; });
+          return 100.0 * static_cast<double>(n) / static_cast<double>(planned.size());
+        };
+        std::printf("%-30s %-20s %7d %10.1f %10.1f %10.1f %10.1f %11.0f%% %10.0f%%\n",
+                    pt::sim::camera_name(cam), pt::sim::order_name(order), phones,
+                    percentile(all, 0.5), percentile(all, 0.0), percentile(planned, 0.5),
+                    percentile(planned, 0.0), share_at(10.0), share_at(1.0));
       }
     }
   }
@@ -200,24 +231,27 @@ void crowd_study(int seeds, int seconds) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  int seeds = 200, seconds = 30;
+  int seeds = 200, seconds = 30, section = 0;
   for (int i = 1; i + 1 < argc; i += 2) {
     if (!std::strcmp(argv[i], "--seeds"))
       seeds = std::atoi(argv[i + 1]);
     else if (!std::strcmp(argv[i], "--seconds"))
       seconds = std::atoi(argv[i + 1]);
+    else if (!std::strcmp(argv[i], "--section"))
+      section = std::atoi(argv[i + 1]);
     else {
-      std::fprintf(stderr, "usage: pt_emitter_lock_bench [--seeds N] [--seconds S]\n");
+      std::fprintf(stderr,
+                   "usage: pt_emitter_lock_bench [--seeds N] [--seconds S] [--section K]\n");
       return 2;
     }
   }
-  if (seeds < 1 || seconds < 2) {
-    std::fprintf(stderr, "pt_emitter_lock_bench: --seeds >= 1, --seconds >= 2\n");
+  if (seeds < 1 || seconds < 2 || section < 0 || section > 3) {
+    std::fprintf(stderr, "pt_emitter_lock_bench: --seeds >= 1, --seconds >= 2, --section 1 .. 3\n");
     return 2;
   }
   std::printf("Passive emitter lock, simulator figures (camera and emitter timing models)\n");
-  acquisition(seeds);
-  two_phone_study(std::max(1, seeds / 10), seconds);
-  crowd_study(std::max(1, seeds / 20), seconds);
+  if (section == 0 || section == 1) acquisition(seeds);
+  if (section == 0 || section == 2) two_phone_study(std::max(1, seeds / 10), seconds);
+  if (section == 0 || section == 3) crowd_study(std::max(1, seeds / 20), seconds);
   return 0;
 }
