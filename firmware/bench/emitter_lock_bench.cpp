@@ -11,12 +11,16 @@
 //    overall and in the seconds the two emitters overlap.
 // 3. Three, four and eight phones interleaved: each peer's clean catches per
 //    second, with every emitter seen and with the host's capture plan leaving
-//    out the module's own phone. --section K runs only section K.
+//    out the module's own phone.
+// 4. Eight phones with ARKit duty cycling (emitters paused and resumed with
+//    seconds of latency): each peer's clean catches per second and longest
+//    gap. --section K runs only section K.
 // Every figure comes from the simulator.
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -168,17 +172,21 @@ void two_phone_study(int seeds, int seconds) {
   }
 }
 
-// Clean catches per second of each peer (phones 1 ..) after the first second.
+struct PeerCatches {
+  std::vector<double> rates;   // clean catches per second, phones 1 ..
+  std::vector<double> gaps_s;  // longest stretch without a clean catch, phones 1 ..
+};
+
+// Clean catches of each peer (phones 1 ..) after the first second.
 // plan: the host's capture plan leaves out the module's own phone (phone 0):
 // once a second its tracks are named (the truth stands in for the host's peer
 // identity) and the lock's filter set to every emitter but those, as the host
 // re-sends the plan when the own track's id changes.
-std::vector<double> peer_rates(CameraKind cam, EmissionOrder order, int phones, uint32_t seed,
-                               int seconds, bool plan) {
+PeerCatches peer_catches(const pt::sim::LockScenario& s, int seconds, bool plan) {
   const int frames = seconds * 30;
-  auto s = pt::sim::standard_scenario(cam, order, phones, seed);
+  const int phones = static_cast<int>(s.emitters.size());
   pt::sim::LockSimulation sim(s);
-  std::vector<int> clean(phones, 0);
+  std::vector<int> clean(phones, 0), last(phones, 30), gap(phones, 0);
   for (int n = 0; n < frames; ++n) {
     if (plan && n % 30 == 29) {
       pt::fw::PeerFilter own;
@@ -188,11 +196,87 @@ std::vector<double> peer_rates(CameraKind cam, EmissionOrder order, int phones, 
     }
     const pt::sim::FrameRecord f = sim.step();
     // Counted from the second second on (the first is acquisition).
-    if (n >= 30 && f.clean && f.true_emitter >= 0) ++clean[f.true_emitter];
+    if (n >= 30 && f.clean && f.true_emitter >= 0) {
+      const int p = f.true_emitter;
+      ++clean[p];
+      gap[p] = std::max(gap[p], n - last[p]);
+      last[p] = n;
+    }
   }
-  std::vector<double> rates;
-  for (int p = 1; p < phones; ++p) rates.push_back(clean[p] / (seconds - 1.0));
-  return rates;
+  PeerCatches out;
+  for (int p = 1; p < phones; ++p) {
+    out.rates.push_back(clean[p] / (seconds - 1.0));
+    out.gaps_s.push_back(std::max(gap[p], frames - last[p]) / 30.0);
+  }
+  return out;
+}
+
+std::vector<double> peer_rates(CameraKind cam, EmissionOrder order, int phones, uint32_t seed,
+                               int seconds, bool plan) {
+  return peer_catches(pt::sim::standard_scenario(cam, order, phones, seed), seconds, plan).rates;
+}
+
+// ARKit duty cycling, the rule of patterntrack.links.DutyCycle: the phones
+// split into groups of at most max_running (phone p in group p % groups);
+// group g runs its session in slots g, g + groups, ... of slot_s. The host
+// asks 1.5 s ahead of each slot boundary; each phone's emitter stops or
+// starts after its own latency, drawn per request from 0.5 .. 2.5 s, so
+// groups overlap or leave gaps of up to a second.
+void add_duty_cycle(pt::sim::LockScenario* s, int max_running, double slot_s, int seconds,
+                    uint32_t seed) {
+  const int phones = static_cast<int>(s->emitters.size());
+  const int groups = (phones + max_running - 1) / max_running;
+  std::mt19937 rng(seed * 31u + 5u);
+  std::uniform_real_distribution<double> latency_s(0.5, 2.5);
+  constexpr double kAskAhead_s = 1.5;
+  const int slots = static_cast<int>(seconds / slot_s) + 2;
+  auto at_ns = [&](double t_s) { return s->start_ns + static_cast<int64_t>(t_s * 1e9); };
+  for (int p = 0; p < phones; ++p) {
+    const int g = p % groups;
+    double off_from = g == 0 ? -1 : 0;  // the run starts in slot 0: group 0 on, the rest off
+    for (int k = 1; k < slots; ++k) {
+      const bool runs = k % groups == g, ran = (k - 1) % groups == g;
+      if (runs == ran) continue;
+      const double t = k * slot_s - kAskAhead_s + latency_s(rng);
+      if (runs) {
+        s->emitters[p].absent.emplace_back(at_ns(off_from), at_ns(t));
+        off_from = -1;
+      } else {
+        off_from = t;
+      }
+    }
+    if (off_from >= 0) s->emitters[p].absent.emplace_back(at_ns(off_from), at_ns(slots * slot_s));
+  }
+}
+
+void duty_cycle_study(int seeds, int seconds) {
+  constexpr int kPhones = 8, kRunning = 3;
+  constexpr double kSlot_s = 6.0;
+  std::printf(
+      "\n4. Eight phones, ARKit duty cycling (simulator), %d s, %d seeds: %d phones emit at "
+      "a time,\n   %.0f s slots, 0.5-2.5 s pause/resume latency; capture plan leaving out "
+      "the own phone\n",
+      seconds, seeds, kRunning, kSlot_s);
+  std::printf("%-30s %-20s %10s %10s %11s %12s %12s\n", "camera", "emitter", "med/s", "worst /s",
+              ">=1/s", "gap med s", "gap worst s");
+  for (CameraKind cam : {CameraKind::kOv5647, CameraKind::kImx296}) {
+    for (EmissionOrder order : {EmissionOrder::kOnePhasePerCycle, EmissionOrder::kFourPhaseTrain}) {
+      std::vector<double> rates, gaps;
+      for (int seed = 1; seed <= seeds; ++seed) {
+        auto s = pt::sim::standard_scenario(cam, order, kPhones, static_cast<uint32_t>(seed));
+        add_duty_cycle(&s, kRunning, kSlot_s, seconds, static_cast<uint32_t>(seed));
+        const PeerCatches c = peer_catches(s, seconds, true);
+        rates.insert(rates.end(), c.rates.begin(), c.rates.end());
+        gaps.insert(gaps.end(), c.gaps_s.begin(), c.gaps_s.end());
+      }
+      const auto at_1 =
+          std::count_if(rates.begin(), rates.end(), [](double r) { return r >= 1.0; });
+      std::printf("%-30s %-20s %10.1f %10.1f %10.0f%% %12.1f %12.1f\n", pt::sim::camera_name(cam),
+                  pt::sim::order_name(order), percentile(rates, 0.5), percentile(rates, 0.0),
+                  100.0 * static_cast<double>(at_1) / static_cast<double>(rates.size()),
+                  percentile(gaps, 0.5), percentile(gaps, 1.0));
+    }
+  }
 }
 
 void crowd_study(int seeds, int seconds) {
@@ -245,13 +329,14 @@ int main(int argc, char** argv) {
       return 2;
     }
   }
-  if (seeds < 1 || seconds < 2 || section < 0 || section > 3) {
-    std::fprintf(stderr, "pt_emitter_lock_bench: --seeds >= 1, --seconds >= 2, --section 1 .. 3\n");
+  if (seeds < 1 || seconds < 2 || section < 0 || section > 4) {
+    std::fprintf(stderr, "pt_emitter_lock_bench: --seeds >= 1, --seconds >= 2, --section 1 .. 4\n");
     return 2;
   }
   std::printf("Passive emitter lock, simulator figures (camera and emitter timing models)\n");
   if (section == 0 || section == 1) acquisition(seeds);
   if (section == 0 || section == 2) two_phone_study(std::max(1, seeds / 10), seconds);
   if (section == 0 || section == 3) crowd_study(std::max(1, seeds / 20), seconds);
+  if (section == 0 || section == 4) duty_cycle_study(std::max(1, seeds / 20), seconds);
   return 0;
 }

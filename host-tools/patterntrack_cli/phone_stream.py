@@ -29,6 +29,20 @@ way a phone's own stream does is that phone).
 
 With the pairing's T_phone_ir the host turns the surface into the module IR camera
 frame (for lifting dots to 3D) and places peers in the AR world.
+
+Host -> phone: in a room too crowded for timing alone (`patterntrack.links.DutyCycle`)
+the host asks phones to pause or run their ARKit session, the only control an app has
+over its LiDAR emitter. It replies with one JSON datagram to the address the phone's
+last datagram came from:
+
+    {"type": "emitter", "version": 1,
+     "name": "alice",                           # the phone asked (its stream's name)
+     "run": false,                               # false: pause the session; true: run it
+     "timestamp": 1765545600.5}                  # Unix time (s) the host asked
+
+The app pauses or runs its session as soon as it can (taking seconds is expected) and
+keeps streaming its messages meanwhile (its last pose while paused). A phone that
+ignores the reply only makes the room more crowded.
 """
 
 from __future__ import annotations
@@ -169,6 +183,7 @@ class PhoneStream:
         self.latest: PhoneState | None = None
         self.observer = observer
         self.names: set[str] = set()  # every phone heard
+        self.addresses: dict[str, tuple] = {}  # phone name -> where its last datagram came from
         self.on_state = None
         self.received = 0
         self.rejected = 0
@@ -181,7 +196,7 @@ class PhoneStream:
     def _run(self) -> None:
         while self._running:
             try:
-                data, _ = self.sock.recvfrom(65536)
+                data, source = self.sock.recvfrom(65536)
             except socket.timeout:
                 continue
             except OSError:
@@ -198,9 +213,20 @@ class PhoneStream:
                 if state.name == self.observer:
                     self.latest = state
                 self.names.add(state.name)
+                self.addresses[state.name] = source
                 self.received += 1
             if self.on_state is not None:
                 self.on_state(state)
+
+    def send_emitter(self, name: str, run: bool) -> bool:
+        """Ask phone `name` to run or pause its ARKit session (the `emitter` reply);
+        False when that phone has not been heard."""
+        with self._lock:
+            address = self.addresses.get(name)
+        if address is None:
+            return False
+        self.sock.sendto(emitter_message(name, run), address)
+        return True
 
     def wait(self, timeout: float) -> PhoneState | None:
         end = time.monotonic() + timeout
@@ -212,6 +238,18 @@ class PhoneStream:
         self._running = False
         self._thread.join(1)
         self.sock.close()
+
+
+def emitter_message(name: str, run: bool, timestamp: float | None = None) -> bytes:
+    """The host's request to a phone to run or pause its ARKit session."""
+    msg = {
+        "type": "emitter",
+        "version": 1,
+        "name": name,
+        "run": bool(run),
+        "timestamp": time.time() if timestamp is None else timestamp,
+    }
+    return json.dumps(msg).encode()
 
 
 def phone_message(

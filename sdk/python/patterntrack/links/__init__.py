@@ -13,6 +13,8 @@
   through it.
 - ``OwnEmitterPlanner``: the capture plan (``wire.CapturePlan``) that keeps a
   free-running module's frames off its own phone's emitter tracks.
+- ``DutyCycle``: ARKit duty cycling (which phones run their sessions when) for rooms
+  too crowded for timing alone.
 - ``emission_dots``: the dots of one emission of a labelled dot frame (free-running
   emitters, ``frame.lock``) and its timing label for the pose ``Tracker``.
 
@@ -24,6 +26,7 @@ with ``accept_any=True``.
 from .base import Link, LinkClosed, ModuleFilter, Received
 from .capture_plan import OwnEmitterPlanner
 from .device import DeviceLink
+from .duty_cycle import DutyCycle
 from .emission import EmissionDots, emission_dots
 from .hid import HidLink, NoDeviceError
 from .host import ModuleHost
@@ -35,6 +38,7 @@ from .udp import UdpLink
 __all__ = [
     "AuthenticatedSender",
     "DeviceLink",
+    "DutyCycle",
     "EmissionDots",
     "HidLink",
     "Link",
