@@ -114,7 +114,8 @@ void EmitterLockStage::set_capture_plan(const wire::CapturePlan& plan) {
   for (uint32_t id : plan.emitter_tracks) {
     listed += (listed.empty() ? "" : ", ") + std::to_string(id);
     // Ids of an earlier lock (or never sent) name no emitter of this one.
-    if (id > id_base_ && id <= highest_id_) filter.emitter_ids.push_back(int(id - id_base_));
+    if (id > id_base_ && id <= highest_id_)
+      filter.emitter_ids.push_back(static_cast<int>(id - id_base_));
   }
   if (filter.only_listed && filter.emitter_ids.empty()) filter.emitter_ids.push_back(-1);
   lock_->set_peer_filter(std::move(filter));

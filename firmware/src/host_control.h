@@ -2,8 +2,9 @@
 // the processing thread.
 //
 // TimeSyncRequest is answered at once (t2 = reception, t3 = reply, module
-// clock). Config, Surface, SlotSchedule and CapturePlan must carry a valid HMAC tag from
-// the pairing key with a counter above the last accepted one (AuthVerifier).
+// clock). Config, Surface, SlotSchedule and CapturePlan must carry a valid
+// HMAC tag from the pairing key with a counter above the last accepted one
+// (AuthVerifier).
 // The new counter is made durable in counter_file (auth_counter.h) before the
 // change is queued and acked: a change whose counter cannot be stored is
 // refused (Ack kRejected), so a replay after a restart is always refused.

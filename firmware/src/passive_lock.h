@@ -11,11 +11,11 @@
 //      missing too, once the cycle was swept), any other pulse is a phone of
 //      its own,
 //   4. plans a later frame: which peer it should catch (peers interleaved
-//      round-robin, as the peer filter allows) and the control that puts that peer's pulse in the
-//      exposure: the frame duration to request with this frame's buffer
-//      (rolling shutter, OV5647: the request shows control delay frames
-//      later, measured from the echoed FrameDuration) or the next exposure
-//      start for the trigger (global shutter, IMX296),
+//      round-robin, as the peer filter allows) and the control that puts
+//      that peer's pulse in the exposure: the frame duration to request with
+//      this frame's buffer (rolling shutter, OV5647: the request shows
+//      control delay frames later, measured from the echoed FrameDuration) or
+//      the next exposure start for the trigger (global shutter, IMX296),
 //   5. labels the frame: the emitter track and emission index the frame was
 //      steered at, whether it caught it, and every band's emitter.
 // Until tracks exist the lock sweeps: pseudo-random frame-duration offsets
