@@ -5,6 +5,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from patterntrack.links import OwnEmitterPlanner
+from patterntrack.links.capture_plan import describe as describe_plan
+from patterntrack.wire import type_name as wire_type_name
 
 from .cli import CommandError
 from .live import open_sources, paired_records
@@ -63,8 +66,6 @@ def _surface_message(n: np.ndarray, d: float, surface_id: int):
 def _plan_capture(host, planner, module_id: int, track: int, phone_of_track, own_phone) -> None:
     """Sends the module a capture plan that leaves out its own phone's emitter tracks
     once they are named (and again when they change)."""
-    from patterntrack.links.capture_plan import describe
-
     plan = planner.observe(module_id, track, phone_of_track, own_phone)
     if plan is None:
         return
@@ -73,7 +74,7 @@ def _plan_capture(host, planner, module_id: int, track: int, phone_of_track, own
     except (KeyError, LinkError, OSError, ValueError) as e:
         print(f"warning: module {module_id:016x}: capture plan not sent: {e}")
     planner.sent(module_id, plan)
-    print(f"module {module_id:016x}: capture plan: {describe(plan)} "
+    print(f"module {module_id:016x}: capture plan: {describe_plan(plan)} "
           f"(its own phone {own_phone})")  # fmt: skip
 
 
@@ -113,9 +114,6 @@ def run(args) -> int:
     surface_id = 0
     warned = False
     announced: set[int] = set()  # free-running modules already named
-    from patterntrack.links import OwnEmitterPlanner
-    from patterntrack.wire import type_name as wire_type_name
-
     planner = OwnEmitterPlanner()
     start = time.monotonic()
     try:
