@@ -37,12 +37,19 @@ add_library(pt_firmware STATIC
   src/sources/file_source.cpp
   src/sources/camera_timing.cpp
   src/sources/control_delay.cpp
+  src/sources/emission_scene_source.cpp
 )
 # The detector's pixel loops are written to auto-vectorise; -O2's cost model does not.
 set_source_files_properties(src/detector.cpp PROPERTIES COMPILE_OPTIONS "-O3")
 target_include_directories(pt_firmware PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
-target_link_libraries(pt_firmware PUBLIC pt_core pt_wire Eigen3::Eigen nlohmann_json::nlohmann_json
-                                  PNG::PNG)
+# Camera and emitter timing models (firmware/sim): the tests' and benchmarks' world,
+# and the emissions: source's simulated camera.
+add_library(pt_timing_models STATIC sim/emitter_timing_model.cpp sim/camera_timing_model.cpp)
+target_include_directories(pt_timing_models PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/sim
+                                                   ${CMAKE_CURRENT_SOURCE_DIR}/src)
+pt_target_defaults(pt_timing_models)
+target_link_libraries(pt_firmware PUBLIC pt_core pt_wire pt_timing_models Eigen3::Eigen
+                                  nlohmann_json::nlohmann_json PNG::PNG)
 find_package(Threads REQUIRED)
 target_link_libraries(pt_firmware PUBLIC Threads::Threads)
 
@@ -95,15 +102,13 @@ if(PT_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
 endif()
 
 # Passive emitter lock (firmware stages, run by patterntrackd with lock.emitters
-# "free-running") and the timing models of the world it is tested against
-# (simulator: tests and benchmarks only, not in patterntrackd).
+# "free-running") and the closed loop it is tested against (simulator: tests and
+# benchmarks only, not in patterntrackd).
 target_sources(pt_firmware PRIVATE src/control_delay_estimator.cpp src/emission_bands.cpp
                                    src/emitter_track.cpp src/emitter_discovery.cpp
                                    src/passive_lock.cpp src/emitter_lock_stage.cpp)
 if(PT_BUILD_TESTS OR PT_BUILD_BENCH)
-  add_library(pt_emitter_sim STATIC sim/emitter_timing_model.cpp sim/camera_timing_model.cpp
-                                    sim/lock_simulation.cpp)
-  target_include_directories(pt_emitter_sim PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/sim)
+  add_library(pt_emitter_sim STATIC sim/lock_simulation.cpp)
   target_link_libraries(pt_emitter_sim PUBLIC pt_firmware)
   pt_target_defaults(pt_emitter_sim)
 endif()

@@ -17,6 +17,7 @@
 #include "pipeline.h"
 #include "png_io.h"
 #include "slot_clock.h"
+#include "sources/emission_scene_source.h"
 #include "sources/file_source.h"
 #ifdef PT_HAVE_LIBCAMERA
 #include "sources/libcamera_source.h"
@@ -64,6 +65,8 @@ std::unique_ptr<FrameSource> make_source(const SourceSpec& spec, const DaemonCon
       sim->set_drop_after_frames(cfg.camera.buffers);  // as a camera with that many buffers
       return sim;
     }
+    case SourceSpec::Kind::kEmissions:
+      return std::make_unique<EmissionSceneSource>(spec.arg);  // ends as its manifest says
     case SourceSpec::Kind::kLibcamera:
 #ifdef PT_HAVE_LIBCAMERA
       return make_libcamera_source(spec.arg, cfg.camera, cfg.slot);
@@ -95,7 +98,7 @@ wire::DeviceInfo device_info(const CameraModel& cam, const DaemonConfig& cfg, in
 }  // namespace
 
 std::string usage() {
-  return "usage: patterntrackd --source file:DIR|sim[:DIR]|libcamera[:ID]\n"
+  return "usage: patterntrackd --source file:DIR|sim[:DIR]|emissions:DIR|libcamera[:ID]\n"
          "                     --link udp://HOST:PORT|serial:DEV|hid:DEV|jsonl:PATH|-\n"
          "                     [--config FILE] [--once] [--reset-auth-counter]\n"
          "       patterntrackd --print-config-table\n";
@@ -298,6 +301,8 @@ Daemon::Daemon(const DaemonOptions& opt, DaemonConfig config, std::unique_ptr<Fr
   }
 #endif
 
+  // A simulated camera is its own trigger: the lock's exposures go to its model.
+  if (!trigger) trigger = dynamic_cast<TriggerSink*>(source_.get());
   if (cfg_.lock.free_running()) start_emitter_lock(trigger);
   if (cfg_.plane) host_surface_.plane = cfg_.plane;
   frame_.module_id = cfg_.module_id;

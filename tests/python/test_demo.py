@@ -187,6 +187,7 @@ def test_short_demo_end_to_end_leaves_nothing_running(tmp_path):
     out = tmp_path / "demo"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     cmd = [sys.executable, "-m", "patterntrack_cli.cli", "demo", "--seconds", "1.5"]
+    cmd += ["--emitters", "controlled-slots"]
     cmd += ["--out", str(out), "--firmware", str(FIRMWARE)]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
@@ -221,6 +222,7 @@ def test_bench_reports_throughput_against_real_time(tmp_path):
     out = tmp_path / "bench"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     cmd = [sys.executable, "-m", "patterntrack_cli.cli", "demo", "--seconds", "0.5", "--bench"]
+    cmd += ["--emitters", "controlled-slots"]
     cmd += ["--out", str(out), "--firmware", str(FIRMWARE)]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=240, env=env)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]

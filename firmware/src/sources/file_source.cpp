@@ -26,12 +26,21 @@ bool parse_source_spec(const std::string& text, SourceSpec* spec, std::string* e
     spec->arg = text.size() > 4 ? text.substr(4) : "";
     return true;
   }
+  if (text.rfind("emissions:", 0) == 0) {
+    spec->kind = SourceSpec::Kind::kEmissions;
+    spec->arg = text.substr(10);
+    if (spec->arg.empty()) {
+      *error = "source emissions: needs an emission scene folder (emissions:DIR)";
+      return false;
+    }
+    return true;
+  }
   if (text == "libcamera" || text.rfind("libcamera:", 0) == 0) {
     spec->kind = SourceSpec::Kind::kLibcamera;
     spec->arg = text.size() > 10 ? text.substr(10) : "";
     return true;
   }
-  *error = "unknown source '" + text + "' (file:DIR, sim[:DIR], libcamera[:ID])";
+  *error = "unknown source '" + text + "' (file:DIR, sim[:DIR], emissions:DIR, libcamera[:ID])";
   return false;
 }
 

@@ -3,6 +3,8 @@
 // Source specs (patterntrackd --source):
 //   file:DIR        a capture folder, frames in order (once with --once, else per config)
 //   sim[:DIR]       a simulator capture folder replayed in real time, looping
+//   emissions:DIR   a simulated camera watching free-running emitters, in real time
+//                   (sources/emission_scene_source.h)
 //   libcamera[:ID]  the module's camera (ID: libcamera camera id or index; default first)
 //
 // next() hands out one frame; its image stays valid until release(). The
@@ -76,7 +78,7 @@ class FrameSource {
 };
 
 struct SourceSpec {
-  enum class Kind { kFile, kSim, kLibcamera } kind = Kind::kFile;
+  enum class Kind { kFile, kSim, kEmissions, kLibcamera } kind = Kind::kFile;
   std::string arg;  // DIR or camera id
 };
 bool parse_source_spec(const std::string& text, SourceSpec* spec, std::string* error);

@@ -1,7 +1,9 @@
 """`patterntrack demo`: the end-to-end path on the built-in simulator.
 
-The command: its options, the run in order (schedule phase, tracking phase,
-summary, plot, summary.json) and what it prints.
+The command: its options, the run in order and what it prints. Free-running phones
+(the default): tracking phase on emission scenes (free_running), summary, plot,
+summary.json. Controlled slots: schedule phase, tracking phase, summary, plot,
+summary.json.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import time
 from pathlib import Path
 
 from ..cli import CommandError
+from .emission_scene import CAMERAS, ORDERS
 from .phases import Demo
 from .plot import plot
 from .scene import device_name, module_id
@@ -28,7 +31,17 @@ from .settings import (
     SUPERFRAME_HZ,
     SURFACE,
 )
-from .summary import bench_figures, emitter_model, lost_in, streaming_window, summarize
+from .summary import (
+    bench_figures,
+    emitter_model,
+    free_running_model,
+    lost_in,
+    streaming_window,
+    summarize,
+)
+
+DEFAULT_EMITTERS = "controlled-slots"
+FREE_RUNNING_SECONDS = 4.0  # default scene time of a free-running run (render cost)
 
 
 def register(sub) -> None:
@@ -43,6 +56,27 @@ def register(sub) -> None:
         type=float,
         help=f"scene time to track (default {DEFAULT_SECONDS_TWO:g} s for two phones, "
         f"{DEFAULT_SECONDS_MORE:g} s for more)",
+    )
+    p.add_argument(
+        "--emitters",
+        choices=("free-running", "controlled-slots"),
+        default=DEFAULT_EMITTERS,
+        help="free-running: the phones fire on their own clocks and each module's passive "
+        "lock steers its camera; controlled-slots: phones fire in host-assigned slots (no "
+        f"real phone can); default {DEFAULT_EMITTERS}",
+    )
+    p.add_argument(
+        "--camera",
+        choices=sorted(CAMERAS),
+        default="imx296",
+        help="free-running: the module camera's timing model (default imx296, triggered "
+        "global shutter; ov5647: rolling shutter, catches bands of rows)",
+    )
+    p.add_argument(
+        "--phase-timing",
+        choices=sorted(ORDERS),
+        default="one-phase",
+        help="free-running: one phase per 60 Hz cycle (default) or a train of all four",
     )
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
@@ -66,8 +100,15 @@ def run(args) -> int:
 
     if not 2 <= args.devices <= MAX_DEVICES:
         raise CommandError(f"--devices must be 2..{MAX_DEVICES}, got {args.devices}")
+    free = args.emitters == "free-running"
+    if args.seconds is None and free:
+        args.seconds = FREE_RUNNING_SECONDS if args.devices == 2 else DEFAULT_SECONDS_MORE
     if args.seconds is None:
         args.seconds = DEFAULT_SECONDS_TWO if args.devices == 2 else DEFAULT_SECONDS_MORE
+    if free and args.bench:
+        raise CommandError(
+            "--bench runs the controlled-slot model: add --emitters controlled-slots"
+        )
     if not 0.5 <= args.seconds <= 120:
         raise CommandError(f"--seconds must be 0.5..120, got {args.seconds}")
     firmware = modules.find_firmware(args.firmware)
@@ -85,6 +126,8 @@ def run(args) -> int:
             f"PatternTrack demo: {args.devices} simulated phones on a {SURFACE}, each with a "
             f"module running {firmware.name} (UDP to 127.0.0.1:{demo.host.port})"
         )
+        if free:
+            return _run_free_running(args, demo, out, t0)
         rate = SUPERFRAME_HZ * args.devices * (args.devices - 1)  # dot frames/s, all peers
         held_s = demo.host.receive_buffer / DATAGRAM_BYTES / rate
         if held_s < HOST_BACKLOG_S:
@@ -222,3 +265,45 @@ def run(args) -> int:
         if demo is not None:
             demo.host.close()
         shutil.rmtree(work, ignore_errors=True)
+
+
+def _run_free_running(args, demo: Demo, out: Path, t0: float) -> int:
+    """The default run: free-running phones, the modules' passive locks, summary."""
+    from .free_running import track_free_running
+
+    print(
+        f"emitters: free-running ({args.phase_timing} phase timing), module camera "
+        f"{args.camera}; each module locks on by itself"
+    )
+    res = track_free_running(demo, args.camera, args.phase_timing)
+    emitters = free_running_model(res, args.camera, args.phase_timing)
+    lines, stats, latency = summarize(res, args.devices, emitters)
+    print("\n".join(lines))
+    modules_fr = res["free_running"]["modules"]
+    for name, st in modules_fr.items():
+        lock = "never" if st["lock_s"] is None else f"{st['lock_s']:.2f} s"
+        print(
+            f"  {name}'s module: locked after {lock} ({st['locked_frames']} of "
+            f"{st['frames']} frames locked), a pose on {100 * st['posed_share']:.1f} % of "
+            f"its frames ({st['timed_frames']} with the timing label)"
+        )
+    png = out / "demo.png"
+    plot(res, args.seed, args.devices, png)
+    summary = {
+        "devices": args.devices,
+        "seed": args.seed,
+        "seconds": args.seconds,
+        **emitters,
+        "modules": modules_fr,
+        "pairs": stats,
+        "latency_ms": latency,
+        "bench": None,
+        "real_time": {
+            "tracked": res["received"],
+            "dropped_by_host_socket": res["socket_drops"],
+        },
+        "source": "simulator",
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    print(f"wrote {png} and {out / 'summary.json'} ({time.monotonic() - t0:.0f} s in total)")
+    return 0

@@ -9,7 +9,7 @@ from pathlib import Path
 from .. import modules
 from ..cli import CommandError
 from .scene import device_name, module_id
-from .settings import CAMERA_QUEUE_S
+from .settings import CAMERA_QUEUE_S, MIN_DOT_AREA_PX
 
 
 class ModuleProcesses:
@@ -36,6 +36,57 @@ class ModuleProcesses:
             file={"fps": fps, "loop": False},
             status_period_ms=1000,
         )
+
+    def config_free_running(self, i: int, folder: Path, camera: tuple) -> Path:
+        """Config of a module on an emission scene: the passive lock on, for the
+        camera `camera` (emission_scene.CAMERAS: preset, sensor, line us, sensor rows
+        per stream row, shortest frame us)."""
+        _preset, sensor, line_us, rows_per_row, min_frame_us = camera
+        key_file = self.work / f"{device_name(i)}.key"
+        key_file.write_text(self.keys[module_id(i)].hex())
+        return modules.write_config(
+            self.work / f"{device_name(i)}-{folder.name}.json",
+            module_id=module_id(i),
+            key_file=str(key_file),
+            counter_file=str(self.work / f"{device_name(i)}.counter"),
+            camera={
+                "sensor": sensor,
+                "width": 640,
+                "height": 360,
+                "exposure_us": 1000,
+                "frame_duration_us": 33333,
+            },
+            slot_clock={"mode": "off", "min_frame_us": min_frame_us},
+            # A 1 ms exposure is nearly black: single-pixel quantisation steps of the
+            # background pass the sigma threshold; a dot covers 5-20 pixels.
+            detector={"min_area_px": MIN_DOT_AREA_PX},
+            lock={
+                "emitters": "free-running",
+                "line_us": line_us,
+                "sensor_rows_per_row": rows_per_row,
+                "max_frame_us": 200000,
+            },
+            status_period_ms=1000,
+        )
+
+    def start_free_running(self, streams: dict[int, Path], camera: tuple) -> dict:
+        """One process per device index in `streams` (its emission scene folder), the
+        source ``emissions:DIR`` (its stream ends with the scene): {index: Popen}."""
+        procs = {}
+        for i, folder in streams.items():
+            cfg = self.config_free_running(i, folder, camera)
+            argv = [
+                str(self.firmware),
+                "--source",
+                f"emissions:{folder}",
+                "--link",
+                f"udp://127.0.0.1:{self.host_port}",
+                "--config",
+                str(cfg),
+            ]
+            self.logs[i] = self.work / f"{device_name(i)}-{folder.name}.log"
+            procs[i] = modules.spawn(argv, self.logs[i])
+        return procs
 
     def check(self, procs: dict) -> None:
         """A module that exited with an error stops the demo with its log's last line."""

@@ -27,3 +27,4 @@ HOST_BACKLOG_S = 0.5  # s the host's receive thread may be held up without losin
 STREAM_START_S = 0.3  # paced: the streams start this long after the last module is up
 BENCH_STEADY_S = 3.0  # --bench: seconds measured once every module streams
 DECODE_ALLOWANCE_S = 0.03  # CPU s per frame allowed for a module's decode-ahead
+MIN_DOT_AREA_PX = 3  # free-running: smallest blob taken for a dot at the 1 ms exposure

@@ -29,9 +29,53 @@ def emitter_model(schedule) -> dict:
     }
 
 
+def free_running_model(result: dict, camera: str, order: str) -> dict:
+    """The free-running emitter timing a run simulated (summary.json's "emitters" and
+    "emitter_timing"): per phone its period, clock offset and drift against the module
+    clocks, the phase timing hypothesis, and the module camera's timing model."""
+    from . import emission_scene as es
+
+    phones = result["free_running"]["phones"]
+    return {
+        "emitters": "free-running",
+        "emitter_timing": {
+            "phones": {
+                device_name(e.phone): {
+                    "period_ms": 1e3 / (e.cycle_hz * (1 + e.clock_offset_ppm * 1e-6)),
+                    "clock_offset_ppm": e.clock_offset_ppm,
+                    "drift_ppm_per_min": e.drift_ppm_per_min,
+                    "first_pulse_s": e.first_cycle_s,
+                    "phase_order": list(e.phase_order),
+                }
+                for e in phones
+            },
+            "phase_timing": es.ORDERS[order],
+            "cycle_hz": phones[0].cycle_hz,
+            "pulse_us": es.PULSE_US,
+            "train_spacing_us": es.TRAIN_SPACING_US if order == "train" else None,
+            "camera": es.CAMERAS[camera][0],
+            "exposure_us": es.EXPOSURE_US,
+            "frame_us": es.FRAME_US,
+            "scene_step_hz": es.STEP_HZ,
+            # The host cannot yet tell which phone an emitter track is (blink / identity
+            # work): the summary maps tracks to phones by the simulator's truth.
+            "peer_identity": "simulator truth",
+        },
+    }
+
+
 def describe_emitters(model: dict) -> str:
-    """One summary line naming the emitter model of `model` (from emitter_model)."""
+    """One summary line naming the emitter model of `model` (from emitter_model or
+    free_running_model)."""
     t = model["emitter_timing"]
+    if model["emitters"] == "free-running":
+        ppm = ", ".join(f"{v['clock_offset_ppm']:+.0f}" for v in t["phones"].values())
+        return (
+            f"  emitters: free-running at {t['cycle_hz']:g} Hz on the phones' own clocks "
+            f"({ppm} ppm), {t['phase_timing']}, {t['pulse_us']:g} us pulses; camera "
+            f"{t['camera']}, {t['exposure_us']:g} us exposures steered by the module's "
+            "passive lock; peers told apart by the simulator's truth"
+        )
     return (
         f"  emitters: {model['emitters']} (each phone fires a {t['pulse_ms']:g} ms pulse in "
         f"its own {t['slot_ms']:.2f} ms slot, {t['slots_per_superframe']} slots per "
