@@ -241,3 +241,43 @@ def test_bench_reports_throughput_against_real_time(tmp_path):
     assert 0 < bench["module_cpu_ms_per_frame"] < 1000 and bench["host_cpu_ms_per_frame"] > 0
     assert "CPU per dot frame: modules" in r.stdout
     assert "latency (module exposure timestamp -> pose on host" in r.stdout
+
+
+@pytest.mark.skipif(not FIRMWARE.is_file(), reason="needs the release build of patterntrackd")
+def test_free_running_phones_are_locked_on_and_tracked(tmp_path):
+    # Real patterntrackd processes on the emissions: source, their passive locks steering
+    # the simulated IMX296 triggers; the host poses the chosen emission of each frame.
+    out = tmp_path / "free"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    cmd = [sys.executable, "-m", "patterntrack_cli.cli", "demo", "--seconds", "3"]
+    cmd += ["--emitters", "free-running", "--out", str(out), "--firmware", str(FIRMWARE)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=400, env=env)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["emitters"] == "free-running" and "emitters: free-running" in r.stdout
+    timing = summary["emitter_timing"]
+    assert timing["phase_timing"] == "one-phase-per-cycle"
+    assert timing["camera"] == "imx296-trigger" and timing["peer_identity"] == "simulator truth"
+    assert set(timing["phones"]) == {"phone-A", "phone-B"}
+    for ph in timing["phones"].values():
+        assert abs(ph["clock_offset_ppm"]) <= 50
+        assert ph["period_ms"] == pytest.approx(1000 / 60, rel=1e-4)
+    for name, m in summary["modules"].items():
+        # Locked (ten locked frames in a row), labelled, and its emitter track is its peer.
+        assert m["lock_s"] is not None and m["lock_s"] < 2.0, (name, m)
+        assert m["timed_frames"] >= 20, (name, m)
+        assert m["posed_share_after_lock"] >= 0.8, (name, m)
+        peer = "phone-B" if name == "phone-A" else "phone-A"
+        votes = max(m["emitter_tracks"].values(), key=lambda v: sum(v.values()))
+        assert votes.get(peer, 0) >= 0.95 * sum(votes.values()), (name, m["emitter_tracks"])
+    for pair in ("phone-A->phone-B", "phone-B->phone-A"):
+        st = summary["pairs"][pair]
+        assert st["frames"] >= 30 and st["pos_cm_median"] < 2.0, (pair, st)
+    assert (out / "demo.png").read_bytes()[:4] == b"\x89PNG"
+    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    assert "patterntrack-demo-" not in ps
+
+
+def test_free_running_options_are_checked(capsys):
+    assert main(["demo", "--emitters", "free-running", "--bench"]) == 1
+    assert "--emitters controlled-slots" in capsys.readouterr().err

@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "monotonic_clock.h"
+#include "sources/file_source.h"
 
 namespace pt::fw {
 namespace {
@@ -126,38 +127,7 @@ EmissionSceneManifest read_emission_scene_manifest(const std::string& dir) {
 EmissionSceneSource::EmissionSceneSource(std::string dir) : dir_(std::move(dir)) {}
 
 void EmissionSceneSource::start() {
-  if (!background_) {
-    manifest_ = read_emission_scene_manifest(dir_);
-    exposure_ns_ = manifest_.exposure_ns;
-    try {
-      background_ = std::make_unique<CaptureFolder>(CaptureFolder::open(dir_ + "/background"));
-      for (const auto& [id, params] : manifest_.emitters) {
-        for (int phase = 0; phase < 4; ++phase) {
-          const std::string sub =
-              dir_ + "/emitter-" + std::to_string(id) + "-phase-" + std::to_string(phase);
-          auto f = std::make_unique<CaptureFolder>(CaptureFolder::open(sub));
-          if (f->size() != background_->size() || f->camera().width() != camera().width() ||
-              f->camera().height() != camera().height()) {
-            throw SourceError(sub + ": needs as many frames as background/, of its size");
-          }
-          emission_folders_[{id, phase}] = std::move(f);
-        }
-      }
-    } catch (const CaptureFolderError& e) {
-      throw SourceError(e.what());
-    }
-    if (static_cast<int>(background_->size()) != manifest_.steps)
-      throw SourceError(dir_ + "/background: " + std::to_string(background_->size()) +
-                        " frames, the manifest says " + std::to_string(manifest_.steps));
-    if (manifest_.camera_timing.geometry.stream_rows != camera().height())
-      throw SourceError(dir_ + ": camera " + manifest_.camera + " streams " +
-                        std::to_string(manifest_.camera_timing.geometry.stream_rows) +
-                        " rows, the frames have " + std::to_string(camera().height()));
-    if (!manifest_.truth_log.empty()) {
-      truth_.open(manifest_.truth_log, std::ios::trunc);
-      if (!truth_) throw SourceError(manifest_.truth_log + ": cannot write the truth log");
-    }
-  }
+  if (!background_) preload();
   origin_ns_ = monotonic_now_ns() + manifest_.start_lead_ns;
   emitters_.clear();
   for (const auto& [id, params] : manifest_.emitters) {
@@ -170,6 +140,70 @@ void EmissionSceneSource::start() {
     model_->start(origin_ns_, manifest_.frame_duration_ns, exposure_ns_);
   std::lock_guard<std::mutex> g(triggers_mutex_);
   triggers_.clear();
+}
+
+void EmissionSceneSource::preload() {
+  manifest_ = read_emission_scene_manifest(dir_);
+  exposure_ns_ = manifest_.exposure_ns;
+  try {
+    background_ = std::make_unique<CaptureFolder>(CaptureFolder::open(dir_ + "/background"));
+    if (static_cast<int>(background_->size()) != manifest_.steps)
+      throw SourceError(dir_ + "/background: " + std::to_string(background_->size()) +
+                        " frames, the manifest says " + std::to_string(manifest_.steps));
+    if (manifest_.camera_timing.geometry.stream_rows != camera().height())
+      throw SourceError(dir_ + ": camera " + manifest_.camera + " streams " +
+                        std::to_string(manifest_.camera_timing.geometry.stream_rows) +
+                        " rows, the frames have " + std::to_string(camera().height()));
+    for (const auto& [id, params] : manifest_.emitters) {
+      for (int phase = 0; phase < 4; ++phase) {
+        const std::string sub =
+            dir_ + "/emitter-" + std::to_string(id) + "-phase-" + std::to_string(phase);
+        const CaptureFolder f = CaptureFolder::open(sub);
+        if (f.size() != background_->size() || f.camera().width() != camera().width() ||
+            f.camera().height() != camera().height()) {
+          throw SourceError(sub + ": needs as many frames as background/, of its size");
+        }
+        std::vector<SparseImage>& steps = emission_images_[{id, phase}];
+        for (std::size_t k = 0; k < f.size(); ++k) {
+          const Image im = f.read(k).image;
+          if (im.bit_depth != 16)
+            throw SourceError(sub + ": emission images must be 16-bit (signal above black)");
+          const auto* px = reinterpret_cast<const uint16_t*>(im.bytes.data());
+          SparseImage sp;
+          for (uint32_t i = 0; i < static_cast<uint32_t>(im.width * im.height); ++i) {
+            if (px[i] == 0) continue;
+            sp.pixel.push_back(i);
+            sp.dn.push_back(static_cast<float>(px[i]) / 256.0f);  // 16-bit signal to 8-bit DN
+          }
+          steps.push_back(std::move(sp));
+        }
+      }
+    }
+    const std::size_t frame_bytes = static_cast<std::size_t>(camera().width()) * camera().height();
+    const std::size_t budget = default_sim_preload_bytes();
+    for (std::size_t k = 0; k < background_->size() && (k + 1) * 3 * frame_bytes <= budget; ++k) {
+      backgrounds_.push_back(background_->read(k));
+      if (backgrounds_.back().image.bit_depth != 8)
+        throw SourceError(dir_ + "/background: frames must be 8-bit");
+    }
+  } catch (const CaptureFolderError& e) {
+    throw SourceError(e.what());
+  }
+  if (!manifest_.truth_log.empty()) {
+    truth_.open(manifest_.truth_log, std::ios::trunc);
+    if (!truth_) throw SourceError(manifest_.truth_log + ": cannot write the truth log");
+  }
+}
+
+const CapturedFrame& EmissionSceneSource::background(int step) {
+  if (step < static_cast<int>(backgrounds_.size())) return backgrounds_[step];
+  if (step != late_step_) {
+    late_background_ = background_->read(step);
+    late_step_ = step;
+    if (late_background_.image.bit_depth != 8)
+      throw CaptureFolderError(dir_ + "/background: frames must be 8-bit");
+  }
+  return late_background_;
 }
 
 void EmissionSceneSource::stop() {
@@ -243,7 +277,7 @@ NextStatus EmissionSceneSource::next(SourceFrame* out, int timeout_ms, std::stri
   out->frame_duration_ns = f.metadata.frame_duration_ns;
   out->row_time_ns = static_cast<uint32_t>(
       p.geometry.rolling_shutter ? p.geometry.line_ns * p.geometry.sensor_rows_per_stream_row : 0);
-  out->surface = background_frame_.surface;
+  out->surface = background(static_cast<int>(step)).surface;
   out->name = "step " + std::to_string(step);
   current_sequence_ = f.metadata.sequence;
   log_truth(out->timestamp_ns, static_cast<int>(step), lit);
@@ -255,34 +289,14 @@ void EmissionSceneSource::release(int64_t frame_duration_ns) {
     model_->request(current_sequence_, frame_duration_ns, exposure_ns_);
 }
 
-const CapturedFrame& EmissionSceneSource::emission_image(int emitter, int phase, int step) {
-  auto it = cached_.find({emitter, phase});
-  if (it == cached_.end()) {
-    it = cached_
-             .emplace(std::pair{emitter, phase}, emission_folders_.at({emitter, phase})->read(step))
-             .first;
-    if (it->second.image.bit_depth != 16)
-      throw CaptureFolderError(emission_folders_.at({emitter, phase})->dir() +
-                               ": emission images must be 16-bit (signal above black)");
-  }
-  return it->second;
-}
-
 void EmissionSceneSource::compose(const sim::SimFrame& f, int step, std::vector<Lit>* lit) {
-  if (step != cached_step_) {
-    cached_.clear();
-    background_frame_ = background_->read(step);
-    cached_step_ = step;
-  }
-  const Image& bg = background_frame_.image;
-  if (bg.bit_depth != 8) throw CaptureFolderError(dir_ + "/background: frames must be 8-bit");
+  const Image& bg = background(step).image;
   image_ = bg;
   const fw::SensorGeometry& g = manifest_.camera_timing.geometry;
   const int64_t t0 = f.first_row_exposure_start_ns;
   const int64_t t1 = t0 + f.exposure_ns + static_cast<int64_t>(g.readout_ns()) + 1;
-  std::vector<float> sum(image_.bytes.size(), 0.0f);
+  std::vector<float> sum;
   std::vector<double> row_weight(static_cast<std::size_t>(bg.height));
-  bool any = false;
   for (const sim::EmitterTimingModel& m : emitters_) {
     for (const sim::Emission& e : m.emissions_overlapping(t0, t1)) {
       Lit l{e, 0.0};
@@ -297,19 +311,18 @@ void EmissionSceneSource::compose(const sim::SimFrame& f, int step, std::vector<
         l.last_row = r;
       }
       if (l.weight <= 0) continue;
-      const Image& em = emission_image(e.emitter, e.phase, step).image;
-      const auto* px = reinterpret_cast<const uint16_t*>(em.bytes.data());
-      for (int r = l.first_row; r <= l.last_row; ++r) {
-        const auto w = static_cast<float>(row_weight[r] / 256.0);  // 16-bit signal to 8-bit DN
-        const std::size_t row = static_cast<std::size_t>(r) * bg.width;
-        for (int x = 0; x < bg.width; ++x) sum[row + x] += w * static_cast<float>(px[row + x]);
+      if (sum.empty()) sum.assign(image_.bytes.size(), 0.0f);
+      const SparseImage& em = emission_images_.at({e.emitter, e.phase}).at(step);
+      for (std::size_t i = 0; i < em.pixel.size(); ++i) {
+        const uint32_t px = em.pixel[i];
+        sum[px] += static_cast<float>(row_weight[px / bg.width]) * em.dn[i];
       }
       lit->push_back(l);
-      any = true;
     }
   }
-  if (!any) return;
+  if (sum.empty()) return;
   for (std::size_t i = 0; i < sum.size(); ++i) {
+    if (sum[i] == 0.0f) continue;
     const float v = static_cast<float>(image_.bytes[i]) + sum[i];
     image_.bytes[i] = static_cast<uint8_t>(std::min(255.0f, std::round(v)));
   }

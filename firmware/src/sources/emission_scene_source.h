@@ -26,6 +26,10 @@
 // does. With a truth_log every frame appends one JSON line: its exposure start
 // (the dot frame's timestamp), step and the emissions it holds.
 //
+// Like a camera's DMA, nothing is decoded while streaming: start() decodes the
+// emission images (kept sparse: their lit pixels) and the backgrounds, those past
+// the sim source's budget (default_sim_preload_bytes) at hand-out.
+//
 // What it simulates: exposure timing, control delay, sensor clock, jitter,
 // emitter clocks and phase rotation. What it does not: the lit dots' shot noise
 // (the background carries the noise), motion within one step, saturation other
@@ -92,23 +96,28 @@ class EmissionSceneSource : public FrameSource, public TriggerSink {
     int first_row = -1;  // rows holding some of it
     int last_row = -1;
   };
-  const CapturedFrame& emission_image(int emitter, int phase, int step);
+  // The lit pixels of one emission image: index y * width + x, 8-bit DN at a full pulse.
+  struct SparseImage {
+    std::vector<uint32_t> pixel;
+    std::vector<float> dn;
+  };
+  void preload();
+  const CapturedFrame& background(int step);
   void compose(const sim::SimFrame& f, int step, std::vector<Lit>* lit);
   void log_truth(int64_t timestamp_ns, int step, const std::vector<Lit>& lit);
 
   std::string dir_;
   EmissionSceneManifest manifest_;
   std::unique_ptr<CaptureFolder> background_;
-  std::map<std::pair<int, int>, std::unique_ptr<CaptureFolder>> emission_folders_;
+  std::map<std::pair<int, int>, std::vector<SparseImage>> emission_images_;  // per step
   std::vector<sim::EmitterTimingModel> emitters_;
   std::unique_ptr<sim::CameraTimingModel> model_;
   int64_t origin_ns_ = 0;
   int64_t exposure_ns_ = 0;
   uint32_t current_sequence_ = 0;
-  // Decoded images of the step last composed: background, then (emitter, phase).
-  int cached_step_ = -1;
-  CapturedFrame background_frame_;
-  std::map<std::pair<int, int>, CapturedFrame> cached_;
+  std::vector<CapturedFrame> backgrounds_;  // steps 0 .. size() - 1, decoded at start
+  CapturedFrame late_background_;           // a step past those, decoded at hand-out
+  int late_step_ = -1;
   Image image_;
   std::mutex triggers_mutex_;
   std::vector<std::pair<int64_t, int64_t>> triggers_;  // (start, exposure), time order

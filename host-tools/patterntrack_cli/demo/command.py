@@ -285,7 +285,8 @@ def _run_free_running(args, demo: Demo, out: Path, t0: float) -> int:
         print(
             f"  {name}'s module: locked after {lock} ({st['locked_frames']} of "
             f"{st['frames']} frames locked), a pose on {100 * st['posed_share']:.1f} % of "
-            f"its frames ({st['timed_frames']} with the timing label)"
+            f"its frames, {100 * st['posed_share_after_lock']:.1f} % once locked "
+            f"({st['timed_frames']} with the timing label)"
         )
     png = out / "demo.png"
     plot(res, args.seed, args.devices, png)

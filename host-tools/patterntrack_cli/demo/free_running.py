@@ -127,9 +127,9 @@ def track_free_running(demo, camera: str, order: str) -> dict:
     votes: dict[tuple[int, int], Counter] = defaultdict(Counter)  # (module, track) -> phones
     pairs = {(m, p): PairTrack(m, p, None) for m in range(n) for p in range(n) if m != p}
     logs = {m: TruthLog(truth_logs[m]) for m in range(n)}
-    locked: dict[int, list] = {m: [] for m in range(n)}
+    locked: dict[int, list] = {m: [] for m in range(n)}  # (scene s, locked) per frame
+    posed: dict[int, list] = {m: [] for m in range(n)}  # (scene s, a pose) per frame
     frames_of: Counter = Counter()
-    posed_of: Counter = Counter()
     timed_of: Counter = Counter()
     no_pose: dict[int, Counter] = {m: Counter() for m in range(n)}
     view = View()
@@ -192,11 +192,11 @@ def track_free_running(demo, camera: str, order: str) -> dict:
                     if not est.ok:
                         no_pose[m]["tracker: no pose"] += 1
                 t_pose = time.monotonic_ns()
+                ok = est is not None and est.ok
+                posed[m].append((t_scene, ok))
                 if phone is None or phone == m:
                     continue  # nothing lit: a frame of no pair
                 pr = pairs[(m, phone)]
-                ok = est is not None and est.ok
-                posed_of[m] += ok
                 T = truth_T[m][int(rec["step"])].get(phone)
                 pr.times.append(t_scene)
                 pr.arrivals.append(t_rx * 1e-9)
@@ -230,12 +230,16 @@ def track_free_running(demo, camera: str, order: str) -> dict:
     for m in range(n):
         t_first = locked[m][0][0] if locked[m] else None
         t_lock = first_lock(locked[m])
+        after = [ok for t, ok in posed[m] if t_lock is not None and t >= t_lock]
+        n_posed = sum(ok for _, ok in posed[m])
         per_module[device_name(m)] = {
             "frames": int(frames_of[m]),
             "locked_frames": int(sum(ok for _, ok in locked[m])),
+            # from the module's first frame to the first of LOCK_RUN_FRAMES locked in a row
             "lock_s": None if t_lock is None or t_first is None else t_lock - t_first,
-            "posed": int(posed_of[m]),
-            "posed_share": posed_of[m] / frames_of[m] if frames_of[m] else 0.0,
+            "posed": int(n_posed),
+            "posed_share": n_posed / frames_of[m] if frames_of[m] else 0.0,
+            "posed_share_after_lock": sum(after) / len(after) if after else 0.0,
             "timed_frames": int(timed_of[m]),
             "no_pose": dict(no_pose[m]),
             "emitter_tracks": {

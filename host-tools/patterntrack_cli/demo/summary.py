@@ -112,6 +112,8 @@ def summarize(result: dict, n: int, emitters: dict) -> tuple[list[str], dict, di
             "estimated": float(share),
             "pos_cm_mean": float(np.mean(pe[ok]) * 100) if ok.any() else None,
             "ang_deg_mean": float(np.degrees(np.mean(ae[ok]))) if ok.any() else None,
+            "pos_cm_median": float(np.median(pe[ok]) * 100) if ok.any() else None,
+            "ang_deg_median": float(np.degrees(np.median(ae[ok]))) if ok.any() else None,
             "fps": fps,
         }
 
