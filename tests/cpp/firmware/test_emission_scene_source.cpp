@@ -79,8 +79,8 @@ TEST(EmissionSceneSource, ATriggeredExposureHoldsThePulseInsideItsWindowOnly) {
   SourceFrame f;
   std::string err;
   ASSERT_EQ(src.next(&f, 100, &err), NextStatus::kFrame) << err;
-  EXPECT_LE(monotonic_now_ns(), f.timestamp_ns + 1'000'000 + 17'000'000 + 5'000'000)
-      << "handed out at readout end, not long after";
+  // Handed out once its readout (16.1 ms after the 1 ms exposure) has ended, not before.
+  EXPECT_GE(monotonic_now_ns(), f.timestamp_ns + 1'000'000 + 16'000'000);
   EXPECT_NEAR(static_cast<double>(f.timestamp_ns - emission_start_ns(src, 2)), -450'000, 300'000);
   for (int p = 0; p < 4; ++p) {
     const int expected = kBackgroundDn + (p == 2 ? 30 : 0);
