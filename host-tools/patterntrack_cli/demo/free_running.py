@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -33,7 +34,7 @@ from .emission_scene import (
 )
 from .pairs import PairTrack
 from .scene import device_name
-from .settings import DEVICE_ID_BASE, NAN3, NAN33
+from .settings import DEVICE_ID_BASE, FREE_RUNNING_HOST_NICE, NAN3, NAN33
 from .view import View, live_lines
 
 LOCK_RUN_FRAMES = 10  # "locked": the first of this many locked frames in a row
@@ -136,6 +137,11 @@ def track_free_running(demo, camera: str, order: str) -> dict:
     demo.host.forget_modules()
     demo.greeted.clear()
     procs = demo.processes.start_free_running(streams, CAMERAS[camera])
+    # A module's camera does not wait: a trigger planned too late is skipped and the
+    # camera stalls. On hardware each module has its own CPU; here the modules share
+    # this machine with the host, so the host yields to them (its socket holds the
+    # frames meanwhile; the latency figure then includes that wait).
+    os.nice(FREE_RUNNING_HOST_NICE)
     sequences: dict[int, list] = {m: [] for m in range(n)}
     start = time.monotonic()
     received = 0

@@ -9,7 +9,7 @@ from pathlib import Path
 from .. import modules
 from ..cli import CommandError
 from .scene import device_name, module_id
-from .settings import CAMERA_QUEUE_S, MIN_DOT_AREA_PX
+from .settings import CAMERA_QUEUE_S, FREE_RUNNING_CAMERA_TIMEOUT_MS, MIN_DOT_AREA_PX
 
 
 class ModuleProcesses:
@@ -55,6 +55,8 @@ class ModuleProcesses:
                 "height": 360,
                 "exposure_us": 1000,
                 "frame_duration_us": 33333,
+                # six frame periods: a missed trigger costs this, then a new lock
+                "timeout_ms": FREE_RUNNING_CAMERA_TIMEOUT_MS,
             },
             slot_clock={"mode": "off", "min_frame_us": min_frame_us},
             # A 1 ms exposure is nearly black: single-pixel quantisation steps of the

@@ -28,3 +28,5 @@ STREAM_START_S = 0.3  # paced: the streams start this long after the last module
 BENCH_STEADY_S = 3.0  # --bench: seconds measured once every module streams
 DECODE_ALLOWANCE_S = 0.03  # CPU s per frame allowed for a module's decode-ahead
 MIN_DOT_AREA_PX = 3  # free-running: smallest blob taken for a dot at the 1 ms exposure
+FREE_RUNNING_HOST_NICE = 5  # free-running: the host runs this much below the modules
+FREE_RUNNING_CAMERA_TIMEOUT_MS = 200  # a camera without frames this long is restarted
