@@ -127,17 +127,20 @@ EmissionSceneManifest read_emission_scene_manifest(const std::string& dir) {
 EmissionSceneSource::EmissionSceneSource(std::string dir) : dir_(std::move(dir)) {}
 
 void EmissionSceneSource::start() {
-  if (!background_) preload();
-  origin_ns_ = monotonic_now_ns() + manifest_.start_lead_ns;
-  emitters_.clear();
-  for (const auto& [id, params] : manifest_.emitters) {
-    sim::EmitterTimingParams p = params;
-    p.first_cycle_ns += origin_ns_;
-    emitters_.emplace_back(id, p);
+  const int64_t now = monotonic_now_ns();
+  if (!background_) {  // the scene and the phones' clocks start once, not per camera restart
+    preload();
+    origin_ns_ = now + manifest_.start_lead_ns;
+    for (const auto& [id, params] : manifest_.emitters) {
+      sim::EmitterTimingParams p = params;
+      p.first_cycle_ns += origin_ns_;
+      emitters_.emplace_back(id, p);
+    }
   }
-  model_ = std::make_unique<sim::CameraTimingModel>(manifest_.camera_timing, manifest_.camera_seed);
+  model_ = std::make_unique<sim::CameraTimingModel>(manifest_.camera_timing,
+                                                    manifest_.camera_seed + ++starts_);
   if (manifest_.camera_timing.geometry.rolling_shutter)
-    model_->start(origin_ns_, manifest_.frame_duration_ns, exposure_ns_);
+    model_->start(std::max(origin_ns_, now), manifest_.frame_duration_ns, exposure_ns_);
   std::lock_guard<std::mutex> g(triggers_mutex_);
   triggers_.clear();
 }

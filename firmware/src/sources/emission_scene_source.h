@@ -23,7 +23,8 @@
 // pulse overlaps that row's exposure window, weighted by the share of the pulse
 // it holds. Frames are handed out in real time on the module clock, when their
 // readout ends; a trigger whose time has passed is skipped, as the GPIO trigger
-// does. With a truth_log every frame appends one JSON line: its exposure start
+// does. A restart (stop, start) restarts the camera's stream, not the scene or
+// the phones' clocks. With a truth_log every frame appends one JSON line: its exposure start
 // (the dot frame's timestamp), step and the emissions it holds.
 //
 // Like a camera's DMA, nothing is decoded while streaming: start() decodes the
@@ -113,6 +114,7 @@ class EmissionSceneSource : public FrameSource, public TriggerSink {
   std::vector<sim::EmitterTimingModel> emitters_;
   std::unique_ptr<sim::CameraTimingModel> model_;
   int64_t origin_ns_ = 0;
+  uint32_t starts_ = 0;  // camera (re)starts: each a fresh sensor stream
   int64_t exposure_ns_ = 0;
   uint32_t current_sequence_ = 0;
   std::vector<CapturedFrame> backgrounds_;  // steps 0 .. size() - 1, decoded at start

@@ -94,14 +94,26 @@ TEST(EmissionSceneSource, ATriggeredExposureHoldsThePulseInsideItsWindowOnly) {
   // No trigger queued: the sensor waits, as a camera whose trigger never comes.
   EXPECT_EQ(src.next(&f, 10, &err), NextStatus::kTimeout);
 
+  // A camera restart starts a new sensor stream; the phones keep their clocks.
+  const int64_t origin = src.origin_ns();
+  src.stop();
+  src.start();
+  EXPECT_EQ(src.origin_ns(), origin);
+  src.fire_at(emission_start_ns(src, 8) - 450'000, 1'000'000);  // cycle 8: phase 0
+  ASSERT_EQ(src.next(&f, 100, &err), NextStatus::kFrame) << err;
+  EXPECT_EQ(f.sequence, 0u);
+  EXPECT_EQ(f.image.at(2, 100), kBackgroundDn + 10);
+  EXPECT_EQ(f.image.at(8 * 2 + 2, 100), kBackgroundDn);
+
   const auto truth = truth_lines(d);
-  ASSERT_EQ(truth.size(), 2u);
+  ASSERT_EQ(truth.size(), 3u);
   ASSERT_EQ(truth[0]["lit"].size(), 1u);
   EXPECT_EQ(truth[0]["lit"][0]["emitter"], 1);
   EXPECT_EQ(truth[0]["lit"][0]["index"], 2);
   EXPECT_EQ(truth[0]["lit"][0]["phase"], 2);
   EXPECT_DOUBLE_EQ(truth[0]["lit"][0]["weight"].get<double>(), 1.0);
   EXPECT_TRUE(truth[1]["lit"].empty());
+  EXPECT_EQ(truth[2]["lit"][0]["index"], 8);
 }
 
 TEST(EmissionSceneSource, ARollingShutterFrameHoldsEachPulseInABandOfRows) {
