@@ -127,10 +127,9 @@ EmissionSceneManifest read_emission_scene_manifest(const std::string& dir) {
 EmissionSceneSource::EmissionSceneSource(std::string dir) : dir_(std::move(dir)) {}
 
 void EmissionSceneSource::start() {
-  const int64_t now = monotonic_now_ns();
   if (!background_) {  // the scene and the phones' clocks start once, not per camera restart
     preload();
-    origin_ns_ = now + manifest_.start_lead_ns;
+    origin_ns_ = monotonic_now_ns() + manifest_.start_lead_ns;
     for (const auto& [id, params] : manifest_.emitters) {
       sim::EmitterTimingParams p = params;
       p.first_cycle_ns += origin_ns_;
@@ -140,7 +139,8 @@ void EmissionSceneSource::start() {
   model_ = std::make_unique<sim::CameraTimingModel>(manifest_.camera_timing,
                                                     manifest_.camera_seed + ++starts_);
   if (manifest_.camera_timing.geometry.rolling_shutter)
-    model_->start(std::max(origin_ns_, now), manifest_.frame_duration_ns, exposure_ns_);
+    model_->start(std::max(origin_ns_, monotonic_now_ns()), manifest_.frame_duration_ns,
+                  exposure_ns_);
   std::lock_guard<std::mutex> g(triggers_mutex_);
   triggers_.clear();
 }
