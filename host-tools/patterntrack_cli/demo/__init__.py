@@ -20,6 +20,8 @@ Phases:
    --seconds of scene time, paced in real time; a live terminal view shows
    progress, per-peer pose and error, frame rate and latency (module exposure
    timestamp to pose available on the host, converted with time sync).
+With --emitters free-running the phones fire on their own clocks instead and each
+module's passive lock steers its camera (free_running); no schedule phase.
 3. Summary on the terminal and a plot (out/demo/demo.png): estimated against true
    trajectories and the error over time.
 
@@ -35,7 +37,9 @@ The package, one module per part, each directing SDK objects:
   pairs      what each module's tracker made of each peer
   cpu        CPU time per dot frame of the modules and the host
   view       the live terminal view
-  phases     the schedule and tracking phases
+  phases     the schedule and tracking phases (controlled slots)
+  emission_scene  free-running phones: the emission scene folders of the modules
+  free_running    free-running phones: the modules' passive locks and the host's tracks
   summary    the summary's figures; plot: out/demo/demo.png
   command    `patterntrack demo` itself
 """
