@@ -114,6 +114,11 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
     identity_open_ = false;
 }
 
+bool Tracker::twin_evidence_turns(double frame_evidence) {
+  evidence_ += std::clamp(frame_evidence, -opt_.twin_frame_clip, opt_.twin_frame_clip);
+  return evidence_ < -opt_.twin_switch;
+}
+
 void Tracker::report_identity(PoseEstimate& e) const {
   if (!identity_open_ || !e.ok) return;
   e.ok = false;
@@ -189,7 +194,9 @@ void Tracker::resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, boo
   std::vector<std::vector<int>> sets;
   for (const int r : phase_rows_) {
     std::vector<int> ph;
-    for (const int k : e.matched_phases) ph.push_back(k + r);
+    // A shift of r rows carries phase k to phase k + r of the same or the next minigrid.
+    for (const int k : e.matched_phases) ph.push_back(((k + r) % count + count) % count);
+    std::sort(ph.begin(), ph.end());
     sets.push_back(std::move(ph));
   }
   e.phase_shifts = phase_rows_;
@@ -299,6 +306,30 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
       none.time_s = f.time_s;
       none.cpu_time_s = f.cpu_time_s;
       return none;
+    }
+    // The search's answer is the track's roll twin: one frame does not overturn the
+    // track's identity, the summed evidence does (weigh_twin). The answer's twin, refined,
+    // continues the track when it explains the frame; when it explains the dots but fails
+    // the fit test, the frame's preference is added to the evidence, and until that turns
+    // the frame gets no pose (ambiguous, the track's guess given).
+    if (opt_.resolve_twin && est_.index().has_twin() &&
+        rotation_angle_between(f.T_viewer_projector.R, pred.R) > 0.5 * M_PI) {
+      f.raw_T_viewer_projector = f.T_viewer_projector;
+      PoseEstimate g = est_.twin_of(points, f);
+      g.source = "search";
+      g.time_s += f.time_s;
+      g.cpu_time_s += f.cpu_time_s;
+      g.squares_tried = f.squares_tried;
+      g.hypotheses = f.hypotheses;
+      const bool near = passes_gate(g.T_viewer_projector, pred, dt);
+      if (g.ok && near) return take(std::move(g), false);
+      if (near && g.inliers >= opt_.min_track_fraction * f.inliers &&
+          !twin_evidence_turns(n * (f.cost - g.cost))) {
+        g.ambiguous = true;
+        g.reason =
+            "ambiguous: the frame favours the track's roll twin, the track's evidence stands";
+        return g;
+      }
     }
     return take(std::move(f), false);
   }

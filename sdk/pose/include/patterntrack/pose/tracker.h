@@ -132,6 +132,9 @@ class Tracker {
   // Blends the measurement into the filter (e becomes ok); true when the filter
   // restarted from it, which opens the track's identity when e was ambiguous.
   bool accept(PoseEstimate& e, double timestamp);
+  // Adds one frame's cost(twin) - cost(track) (sigma^2 summed, clipped) to the twin
+  // evidence; true when the twin now explains the frames better by twin_switch.
+  bool twin_evidence_turns(double frame_evidence);
   // An open identity makes the answer ambiguous: ok = false, the pose still given.
   void report_identity(PoseEstimate& e) const;
   void weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double timestamp, double dt,
