@@ -219,6 +219,12 @@ const std::vector<OptionField>& option_fields() {
        [](PoseOptions& o) -> OptionRef { return &o.tracker.research_cost; }},
       {"max_turn_rate", "rad/s", 0, 1000, true, "faster turns are relabellings: the filter restarts",
        [](PoseOptions& o) -> OptionRef { return &o.tracker.max_turn_rate; }},
+      {"phase_evidence_margin", "sigma^2", 0, 1000000000.0, false, "a phase shift costlier per dot by this over a track is ruled out",
+       [](PoseOptions& o) -> OptionRef { return &o.tracker.phase_evidence_margin; }},
+      {"phase_evidence_dots", "", 0, 1000000000.0, false, "dots summed before the phase evidence rules out a shift",
+       [](PoseOptions& o) -> OptionRef { return &o.tracker.phase_evidence_dots; }},
+      {"phase_step_frames", "", 2, 1000, false, "frames of one phase step before it is held",
+       [](PoseOptions& o) -> OptionRef { return &o.tracker.phase_step_frames; }},
   };
   // clang-format on
   return table;

@@ -3,6 +3,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 
 namespace pt::pose {
@@ -126,6 +127,103 @@ void Tracker::report_identity(PoseEstimate& e) const {
   e.reason = "ambiguous: the roll twin explains the frames as well so far";
 }
 
+void Tracker::weigh_phase_shifts(const Eigen::Matrix3Xd& points, const PoseEstimate& e) {
+  const PatternIndex& index = est_.index();
+  const RefineOptions& ro = est_.options().refine;
+  const int n = static_cast<int>(points.cols());
+  if (static_cast<int>(e.matches.size()) != n) return;
+  // Screened like the estimator's phase sweep: one Gauss-Newton step on the relabelled
+  // dots, a dot that leaves the lattice costing as much as an unmatched one.
+  const double clip_half = 0.5 * ro.cost_clip * ro.cost_clip;
+  auto screened = [&](const std::vector<int>& labels, const Rigid& T_pv) {
+    int count = 0;
+    for (const int id : labels) count += id >= 0;
+    return gauss_newton_cost(index, points, labels, T_pv, ro) + clip_half * (n - count);
+  };
+  const Rigid T_pv = e.raw_T_viewer_projector.inverse();
+  const double own = screened(e.matches, T_pv);
+  std::map<int, double> best;  // rows -> cheapest parity's screened cost
+  std::vector<int> relabel(e.matches.size());
+  for (const PhaseShift& ps : index.phase_shifts()) {
+    for (std::size_t i = 0; i < relabel.size(); ++i)
+      relabel[i] = e.matches[i] >= 0 ? index.rotated_dot(ps.Q, e.matches[i]) : -1;
+    const double c = screened(relabel, Rigid{ps.Q, Eigen::Vector3d::Zero()} * T_pv);
+    auto it = best.find(ps.rows);
+    if (it == best.end() || c < it->second) best[ps.rows] = c;
+  }
+  best[0] = own;
+  for (const auto& [rows, c] : best) phase_excess_[rows] += c - own;
+  phase_dots_ += n;
+}
+
+void Tracker::drop_outweighed_shifts() {
+  if (phase_dots_ < opt_.phase_evidence_dots) return;
+  double least = std::numeric_limits<double>::infinity();
+  for (const int r : phase_rows_) least = std::min(least, phase_excess_[r]);
+  std::vector<int> kept;
+  for (const int r : phase_rows_)
+    if (phase_excess_[r] - least <= opt_.phase_evidence_margin * phase_dots_) kept.push_back(r);
+  phase_rows_ = std::move(kept);
+}
+
+bool Tracker::phase_step(int& step) const {
+  if (phase_steps_.size() < static_cast<std::size_t>(opt_.phase_step_frames)) return false;
+  for (const int k : phase_steps_) {
+    const auto agree = std::count(phase_steps_.begin(), phase_steps_.end(), k);
+    if (agree + 1 >= static_cast<long>(phase_steps_.size())) {
+      step = k;
+      return true;
+    }
+  }
+  return false;
+}
+
+void Tracker::hold_phase_step(const Eigen::Matrix3Xd& points, PoseEstimate& e, const Rigid& pred) {
+  const int count = static_cast<int>(est_.index().phases().size());
+  int step = 0;
+  if (last_phase_ < 0 || frame_count_ != last_phase_frame_ + 1 || !phase_step(step) || !e.ok ||
+      e.matched_phases.size() != 1)
+    return;
+  const int d = ((last_phase_ + step - e.matched_phases[0]) % count + count) % count;
+  if (d == 0) return;
+  // The labelling that shows the expected phase: of its row shifts (d rows on, or the
+  // rest of the way round back), the one whose pose lands nearest the prediction.
+  PoseEstimate best;
+  double best_angle = std::numeric_limits<double>::infinity();
+  for (const int rows : {d, d - count}) {
+    PoseEstimate f = est_.phase_shifted(points, e, rows);
+    const double a = rotation_angle_between(f.T_viewer_projector.R, pred.R);
+    if (f.ok && a < best_angle) {
+      best_angle = a;
+      best = std::move(f);
+    }
+  }
+  // "As well" as a frame's own phase test has it (phase_margin per dot): the step held
+  // over frames outweighs the sphere map's slight preference of one frame.
+  if (!best.ok || best.cost - e.cost > est_.options().phase_margin) return;
+  best.source = e.source;
+  best.time_s += e.time_s;
+  best.cpu_time_s += e.cpu_time_s;
+  e = std::move(best);
+}
+
+void Tracker::note_phase_step(const PoseEstimate& e, bool fresh) {
+  const int count = static_cast<int>(est_.index().phases().size());
+  if (count < 2) return;
+  // A twin switch relabels every dot (phase k becomes about 3 - k): the steps reverse.
+  if (e.source == "twin") phase_steps_.clear();
+  if (fresh || e.source == "twin") last_phase_ = -1;
+  if (!e.ok || e.matched_phases.size() != 1) return;
+  const int k = e.matched_phases[0];
+  if (last_phase_ >= 0 && frame_count_ == last_phase_frame_ + 1) {
+    phase_steps_.push_back(((k - last_phase_) % count + count) % count);
+    if (phase_steps_.size() > static_cast<std::size_t>(opt_.phase_step_frames))
+      phase_steps_.erase(phase_steps_.begin());
+  }
+  last_phase_ = k;
+  last_phase_frame_ = frame_count_;
+}
+
 void Tracker::resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, bool fresh,
                             bool continued, const Rigid& pred, const FrameTiming& timing) {
   const PatternIndex& index = est_.index();
@@ -165,14 +263,24 @@ void Tracker::resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, boo
     const int want = static_cast<int>((timing.emission_index + known->second) % count);
     const int rows = want - e.matched_phases[0];
     if (std::find(frame.begin(), frame.end(), rows) != frame.end()) phase_rows_ = {rows};
-  } else if (fresh) {
-    phase_rows_ = frame;
   } else {
     std::vector<int> kept;
-    for (const int r : phase_rows_)
-      if (std::find(frame.begin(), frame.end(), r) != frame.end()) kept.push_back(r);
-    // None left: a frame contradicts the track's history; start over from this one.
-    phase_rows_ = kept.empty() ? frame : kept;
+    if (!fresh)
+      for (const int r : phase_rows_)
+        if (std::find(frame.begin(), frame.end(), r) != frame.end()) kept.push_back(r);
+    // A new track, a twin switch (all labels moved), or no shift left (a frame
+    // contradicts the track's history): start over from this frame.
+    if (kept.empty() || e.source == "twin") {
+      phase_rows_ = frame;
+      phase_excess_.clear();
+      phase_dots_ = 0.0;
+    } else {
+      phase_rows_ = kept;
+    }
+    if (phase_rows_.size() > 1) {
+      weigh_phase_shifts(points, e);
+      drop_outweighed_shifts();
+    }
   }
   if (phase_rows_.size() == 1 && phase_rows_[0] != 0) {
     const PoseEstimate f = est_.phase_shifted(points, e, phase_rows_[0]);
@@ -183,6 +291,7 @@ void Tracker::resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, boo
       e.raw_T_viewer_projector = f.T_viewer_projector;
       e.T_viewer_projector = pose_;
       e.source = "phase";
+      if (last_phase_ >= 0) last_phase_ = ((last_phase_ + phase_rows_[0]) % count + count) % count;
       phase_rows_ = {0};
     }
   }
@@ -242,6 +351,7 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
   if (have_frame_ && timestamp <= last_frame_time_) have_ = false;  // clock went back: reset
   have_frame_ = true;
   last_frame_time_ = timestamp;
+  ++frame_count_;
   const int n = static_cast<int>(points.cols());
   if (have_ && timestamp - last_time_ > opt_.lost_after) have_ = false;
 
@@ -253,9 +363,11 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
     // p becomes the frame's answer: into the track, its roll twin weighed, its phase
     // bookkept (`continued`: p kept the track's labels).
     auto take = [&](PoseEstimate p, bool continued) {
+      if (continued) hold_phase_step(points, p, pred);
       const bool fresh = accept(p, timestamp);
       weigh_twin(points, p, timestamp, dt, fresh);
       resolve_phase(points, p, fresh, continued && p.source != "twin", pred, timing);
+      note_phase_step(p, fresh);
       report_identity(p);
       return p;
     };
@@ -339,6 +451,7 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
     const bool fresh = accept(f, timestamp);
     weigh_twin(points, f, timestamp, 0.0, fresh);
     resolve_phase(points, f, true, false, f.T_viewer_projector, timing);
+    note_phase_step(f, true);
     report_identity(f);
   }
   return f;

@@ -47,8 +47,16 @@
 // phase_shifts). The track keeps its labels from frame to frame, so the shifts
 // that stay possible are those every frame of the track allows: as the emitter
 // rotates through its phases, a shift that would carry some frame's phase across
-// a minigrid gap drops out; once one shift is left the track moves onto it
-// (source "phase") and is resolved. An optional timing label per frame (emitter
+// a minigrid gap drops out. Each shift's screened cost over the track's own labels
+// is also summed over the frames (the sphere map's distortion, a gap that does not
+// line up): a shift costlier per dot than the cheapest left by phase_evidence_margin
+// drops out too. A twin switch relabels every dot: the bookkeeping starts over.
+// Once one shift is left the track moves onto it (source "phase") and is resolved;
+// phase_shifts() lists what is still possible, never less than the data allows.
+// The labels themselves can slip between frames by a row shift (the dense
+// lattice's rows are close); once consecutive frames show a constant phase step
+// (phase_step_frames) a frame that breaks it takes the expected phase when that
+// explains it as well. An optional timing label per frame (emitter
 // track id and emission index, from the module) ties the absolute phase to the
 // emission index once resolved, so a track that is lost and re-acquired, or a
 // frame the search alone labels, takes the known phase at once.
@@ -94,6 +102,23 @@ struct TrackerOptions {
   // from it instead of blending the jump into pose and velocity.
   double max_turn_rate = 6.0;
   bool resolve_phase = true;  // see "Absolute phase" above
+  // Over the frames of a track, a phase shift whose screened cost exceeds the cheapest
+  // shift still possible by this much per dot (sigma^2, summed over frames and divided
+  // by their dots) is ruled out, once this many dots are summed. One frame's test
+  // (EstimatorOptions::phase_margin, 2.5) allows for an emitter a milliradian off its
+  // model; summed over frames the noise averages out but not that model error, which
+  // put a wrong shift up to 0.36 per dot below the truth (simulator, 1.5 mrad
+  // structured + 0.5 mrad random). At 0.5 one track of 17 resolved wrongly there.
+  double phase_evidence_margin = 0.75;
+  double phase_evidence_dots = 300.0;
+  // An emitter sampled at a fixed frame rate steps its phase by a near-constant amount
+  // per frame (a 59.9 Hz emitter of one phase per cycle at 30 FPS: two phases, slipping
+  // by one every 10 s). When all but one of this many consecutive frames took the same
+  // step, a frame whose labels break it is relabelled onto the expected phase if that
+  // explains the frame as well (EstimatorOptions::phase_margin): the dense lattice's
+  // rows are 0.31 pitch apart, and a prediction off by half of that slips the labels
+  // by a row shift (1-4 deg).
+  int phase_step_frames = 4;
 };
 
 // The module's timing label of a frame: which emitter it saw (track id, >= 0) and
@@ -144,6 +169,21 @@ class Tracker {
   void resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, bool fresh, bool continued,
                      const Rigid& pred, const FrameTiming& timing);
 
+  // Adds each phase shift's screened cost over e's own labelling on this frame to
+  // phase_excess_ (rows relative to the track's labels).
+  void weigh_phase_shifts(const Eigen::Matrix3Xd& points, const PoseEstimate& e);
+  // Drops from phase_rows_ the shifts whose summed excess over the cheapest left exceeds
+  // phase_evidence_margin per dot, once phase_evidence_dots dots are summed.
+  void drop_outweighed_shifts();
+  // The emitter's phase step per frame: the step all but one of the last
+  // phase_step_frames consecutive frames took (in the track's labels); false: none yet.
+  bool phase_step(int& step) const;
+  // A tracked frame of one phase that breaks the known step is relabelled onto the
+  // expected phase when that explains it as well (within the estimator's phase_margin).
+  void hold_phase_step(const Eigen::Matrix3Xd& points, PoseEstimate& e, const Rigid& pred);
+  // Records the step from the previous frame's phase to e's (after its labels settle).
+  void note_phase_step(const PoseEstimate& e, bool fresh);
+
   PoseEstimator est_;
   TrackerOptions opt_;
   bool have_ = false;
@@ -159,7 +199,14 @@ class Tracker {
   double twin_quiet_until_ = -1e300;
   double last_search_ = -1e300;
   std::vector<int> phase_rows_{0};
-  std::map<int, int> phase_of_emission_;  // emitter track: phase - emission index, mod phases
+  std::map<int, int> phase_of_emission_;
+  std::map<int, double> phase_excess_;  // rows -> summed screened excess, sigma^2
+  double phase_dots_ = 0.0;             // dots of the frames summed there
+  long long frame_count_ = 0;           // update() calls
+  int last_phase_ = -1;                 // phase of the last one-phase frame, track's labels
+  long long last_phase_frame_ = -2;     // ... its frame_count_
+  std::vector<int> phase_steps_;        // steps between consecutive frames, newest last  // emitter
+                                        // track: phase - emission index, mod phases
 };
 
 }  // namespace pt::pose
