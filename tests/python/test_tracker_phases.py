@@ -68,6 +68,20 @@ def test_a_track_through_the_rotation_resolves_the_absolute_phase(lattice):
     assert np.mean(errors) < 0.5
 
 
+def test_two_alternating_phases_never_claim_a_phase_the_frames_do_not_support(lattice):
+    # A 59.9 Hz emitter at 30 FPS: the frames alternate phases 0 and 2, which a one-row
+    # shift (phases 1 and 3) fits inside every minigrid. Whatever stays open, the truth
+    # is among the possible phases, and a resolved track shows the true phase.
+    tracker = pt.Tracker(lattice)
+    for pts, _T, phase, t in _frames(lattice, lambda k: 2 * (k % 2), 30):
+        est = tracker.update(pts, t)
+        assert est.ok, est.reason
+        assert all(0 <= k <= 3 for ph in est.possible_phases for k in ph)
+        assert [phase] in est.possible_phases
+        if tracker.phase_resolved:
+            assert est.matched_phases == [phase]
+
+
 def test_a_timing_label_keeps_the_phase_through_a_lost_track(lattice):
     tracker = pt.Tracker(lattice, lost_after=0.1)
     frames = list(_frames(lattice, lambda k: k % 4, 30))
