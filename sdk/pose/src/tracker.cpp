@@ -74,6 +74,7 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
   }
   if (fresh) {  // a new identity (the filter restarted): start weighing afresh
     evidence_ = 0.0;
+    twin_ruled_out_ = false;
     twin_quiet_until_ = -1e300;
   }
   evidence_ *= std::exp(-std::max(0.0, dt) / opt_.twin_memory);
@@ -87,6 +88,7 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
     evidence_ = 0.0;
     twin_quiet_until_ = timestamp + opt_.twin_recheck;
     identity_open_ = false;  // the twin does not explain the frame
+    twin_ruled_out_ = true;
     return;
   }
   // One frame's say is bounded: a frame that fits neither well (a partial or doubled
@@ -103,6 +105,7 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
     e.cost = a.cost;
     e.source = "twin";
     evidence_ = -evidence_;
+    twin_ruled_out_ = false;
   } else if (evidence_ > opt_.twin_settled) {
     // Settled for the track. The evidence is kept (and fades meanwhile): weighing
     // again from zero would let one noisy frame that favours the twin flip the track.
@@ -111,8 +114,8 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
   // The identity is known once the evidence against the twin is as clear as an
   // unambiguous single frame's (the estimator's ambiguity_scale and max_ambiguity).
   const EstimatorOptions& eo = est_.options();
-  if (std::exp(-std::max(0.0, evidence_) / eo.ambiguity_scale) < eo.max_ambiguity)
-    identity_open_ = false;
+  twin_ruled_out_ = std::exp(-std::max(0.0, evidence_) / eo.ambiguity_scale) < eo.max_ambiguity;
+  if (twin_ruled_out_) identity_open_ = false;
 }
 
 bool Tracker::twin_evidence_turns(double frame_evidence) {
@@ -127,11 +130,13 @@ void Tracker::report_identity(PoseEstimate& e) const {
   e.reason = "ambiguous: the roll twin explains the frames as well so far";
 }
 
-void Tracker::weigh_phase_shifts(const Eigen::Matrix3Xd& points, const PoseEstimate& e) {
+std::map<int, double> Tracker::screen_phase_shifts(const Eigen::Matrix3Xd& points,
+                                                   const PoseEstimate& e) const {
   const PatternIndex& index = est_.index();
   const RefineOptions& ro = est_.options().refine;
   const int n = static_cast<int>(points.cols());
-  if (static_cast<int>(e.matches.size()) != n) return;
+  std::map<int, double> best;  // rows -> cheapest parity's screened cost
+  if (static_cast<int>(e.matches.size()) != n) return best;
   // Screened like the estimator's phase sweep: one Gauss-Newton step on the relabelled
   // dots, a dot that leaves the lattice costing as much as an unmatched one.
   const double clip_half = 0.5 * ro.cost_clip * ro.cost_clip;
@@ -141,8 +146,6 @@ void Tracker::weigh_phase_shifts(const Eigen::Matrix3Xd& points, const PoseEstim
     return gauss_newton_cost(index, points, labels, T_pv, ro) + clip_half * (n - count);
   };
   const Rigid T_pv = e.raw_T_viewer_projector.inverse();
-  const double own = screened(e.matches, T_pv);
-  std::map<int, double> best;  // rows -> cheapest parity's screened cost
   std::vector<int> relabel(e.matches.size());
   for (const PhaseShift& ps : index.phase_shifts()) {
     for (std::size_t i = 0; i < relabel.size(); ++i)
@@ -151,9 +154,16 @@ void Tracker::weigh_phase_shifts(const Eigen::Matrix3Xd& points, const PoseEstim
     auto it = best.find(ps.rows);
     if (it == best.end() || c < it->second) best[ps.rows] = c;
   }
-  best[0] = own;
-  for (const auto& [rows, c] : best) phase_excess_[rows] += c - own;
-  phase_dots_ += n;
+  best[0] = screened(e.matches, T_pv);
+  return best;
+}
+
+void Tracker::weigh_phase_shifts(const Eigen::Matrix3Xd& points, const PoseEstimate& e) {
+  const std::map<int, double> screen = screen_phase_shifts(points, e);
+  if (screen.empty()) return;
+  const double own = screen.at(0);
+  for (const auto& [rows, c] : screen) phase_excess_[rows] += c - own;
+  phase_dots_ += static_cast<double>(points.cols());
 }
 
 void Tracker::drop_outweighed_shifts() {

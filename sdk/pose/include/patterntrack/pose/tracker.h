@@ -141,9 +141,11 @@ class Tracker {
   void reset() { have_ = false; }
   bool tracking() const { return have_; }
   // Row shifts of the track's labels still possible (0: as tracked); one entry, 0,
-  // when the absolute phase is resolved or the model has one phase.
+  // when no other shift fits or the model has one phase. These are the track's own
+  // labellings: until the twin evidence settles, the roll twin's stay possible too.
   const std::vector<int>& phase_shifts() const { return phase_rows_; }
-  bool phase_resolved() const { return phase_rows_.size() == 1; }
+  // Resolved: one shift left and the roll twin ruled out (its phases are others).
+  bool phase_resolved() const { return phase_rows_.size() == 1 && twin_ruled_out(); }
   const PoseEstimator& estimator() const { return est_; }
 
  private:
@@ -169,6 +171,10 @@ class Tracker {
   void resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, bool fresh, bool continued,
                      const Rigid& pred, const FrameTiming& timing);
 
+  // Screened cost (sigma^2 summed, one Gauss-Newton step) of e's labels moved by each
+  // row shift of the index (0: e's own), the cheapest parity per row count.
+  std::map<int, double> screen_phase_shifts(const Eigen::Matrix3Xd& points,
+                                            const PoseEstimate& e) const;
   // Adds each phase shift's screened cost over e's own labelling on this frame to
   // phase_excess_ (rows relative to the track's labels).
   void weigh_phase_shifts(const Eigen::Matrix3Xd& points, const PoseEstimate& e);
@@ -196,6 +202,11 @@ class Tracker {
   double evidence_ = 0.0;                        // summed cost(twin) - cost(track), sigma^2
   // The track started from an ambiguous search and the twin evidence has not settled.
   bool identity_open_ = false;
+  // The twin evidence has settled for the track since its identity last changed.
+  bool twin_ruled_out_ = false;
+  bool twin_ruled_out() const {
+    return twin_ruled_out_ || !opt_.resolve_twin || !est_.index().has_twin();
+  }
   double twin_quiet_until_ = -1e300;
   double last_search_ = -1e300;
   std::vector<int> phase_rows_{0};
