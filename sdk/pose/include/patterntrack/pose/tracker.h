@@ -33,9 +33,11 @@
 // from the faded evidence, not from zero. The twin's refined cost counts also on a
 // frame where it fails the estimator's per-dot fit test, and a search's answer
 // that is the track's twin (turned by more than a right angle) does not replace
-// the track on one frame's margin. A track that starts from an ambiguous
-// search (PoseEstimate::ambiguous) reports ok = false, ambiguous, with its pose,
-// until that evidence is as clear as an unambiguous frame's.
+// the track on one frame's margin: its twin, refined, continues the track, or the
+// frame's preference joins the evidence and the frame gets no pose until it turns.
+// A track that starts from an ambiguous search (PoseEstimate::ambiguous) reports
+// ok = false, ambiguous, with its pose, until that evidence is as clear as an
+// unambiguous frame's.
 // A periodic check (research_period) corrects a track that locked onto a
 // minigrid-shifted assignment: the track's relabellings (lattice shifts, the
 // twin) are refined, and the best wins when its refined cost is lower by
@@ -51,8 +53,9 @@
 // is also summed over the frames (the sphere map's distortion, a gap that does not
 // line up): a shift costlier per dot than the cheapest left by phase_evidence_margin
 // drops out too. A twin switch relabels every dot: the bookkeeping starts over.
-// Once one shift is left the track moves onto it (source "phase") and is resolved;
-// phase_shifts() lists what is still possible, never less than the data allows.
+// Once one shift is left the track moves onto it (source "phase"); it is resolved
+// when the roll twin, whose phases are others, is ruled out too. phase_shifts()
+// lists the track's labellings still possible, never fewer than the data allows.
 // The labels themselves can slip between frames by a row shift (the dense
 // lattice's rows are close); once consecutive frames show a constant phase step
 // (phase_step_frames) a frame that breaks it takes the expected phase when that
@@ -202,7 +205,8 @@ class Tracker {
   double evidence_ = 0.0;                        // summed cost(twin) - cost(track), sigma^2
   // The track started from an ambiguous search and the twin evidence has not settled.
   bool identity_open_ = false;
-  // The twin evidence has settled for the track since its identity last changed.
+  // The twin evidence is as clear against the twin as an unambiguous frame's (or the
+  // twin does not explain the frames) since the track's identity last changed.
   bool twin_ruled_out_ = false;
   bool twin_ruled_out() const {
     return twin_ruled_out_ || !opt_.resolve_twin || !est_.index().has_twin();
@@ -210,14 +214,13 @@ class Tracker {
   double twin_quiet_until_ = -1e300;
   double last_search_ = -1e300;
   std::vector<int> phase_rows_{0};
-  std::map<int, int> phase_of_emission_;
-  std::map<int, double> phase_excess_;  // rows -> summed screened excess, sigma^2
-  double phase_dots_ = 0.0;             // dots of the frames summed there
-  long long frame_count_ = 0;           // update() calls
-  int last_phase_ = -1;                 // phase of the last one-phase frame, track's labels
-  long long last_phase_frame_ = -2;     // ... its frame_count_
-  std::vector<int> phase_steps_;        // steps between consecutive frames, newest last  // emitter
-                                        // track: phase - emission index, mod phases
+  std::map<int, int> phase_of_emission_;  // emitter track: phase - emission index, mod phases
+  std::map<int, double> phase_excess_;    // rows -> summed screened excess, sigma^2
+  double phase_dots_ = 0.0;               // dots of the frames summed there
+  long long frame_count_ = 0;             // update() calls
+  int last_phase_ = -1;                   // phase of the last one-phase frame, track's labels
+  long long last_phase_frame_ = -2;       // ... its frame_count_
+  std::vector<int> phase_steps_;          // steps between consecutive frames, newest last
 };
 
 }  // namespace pt::pose
