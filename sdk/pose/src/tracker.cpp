@@ -3,6 +3,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 
 namespace pt::pose {
@@ -73,6 +74,7 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
   }
   if (fresh) {  // a new identity (the filter restarted): start weighing afresh
     evidence_ = 0.0;
+    twin_ruled_out_ = false;
     twin_quiet_until_ = -1e300;
   }
   evidence_ *= std::exp(-std::max(0.0, dt) / opt_.twin_memory);
@@ -86,6 +88,7 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
     evidence_ = 0.0;
     twin_quiet_until_ = timestamp + opt_.twin_recheck;
     identity_open_ = false;  // the twin does not explain the frame
+    twin_ruled_out_ = true;
     return;
   }
   // One frame's say is bounded: a frame that fits neither well (a partial or doubled
@@ -102,6 +105,7 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
     e.cost = a.cost;
     e.source = "twin";
     evidence_ = -evidence_;
+    twin_ruled_out_ = false;
   } else if (evidence_ > opt_.twin_settled) {
     // Settled for the track. The evidence is kept (and fades meanwhile): weighing
     // again from zero would let one noisy frame that favours the twin flip the track.
@@ -110,8 +114,13 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
   // The identity is known once the evidence against the twin is as clear as an
   // unambiguous single frame's (the estimator's ambiguity_scale and max_ambiguity).
   const EstimatorOptions& eo = est_.options();
-  if (std::exp(-std::max(0.0, evidence_) / eo.ambiguity_scale) < eo.max_ambiguity)
-    identity_open_ = false;
+  twin_ruled_out_ = std::exp(-std::max(0.0, evidence_) / eo.ambiguity_scale) < eo.max_ambiguity;
+  if (twin_ruled_out_) identity_open_ = false;
+}
+
+bool Tracker::twin_evidence_turns(double frame_evidence) {
+  evidence_ += std::clamp(frame_evidence, -opt_.twin_frame_clip, opt_.twin_frame_clip);
+  return evidence_ < -opt_.twin_switch;
 }
 
 void Tracker::report_identity(PoseEstimate& e) const {
@@ -119,6 +128,110 @@ void Tracker::report_identity(PoseEstimate& e) const {
   e.ok = false;
   e.ambiguous = true;
   e.reason = "ambiguous: the roll twin explains the frames as well so far";
+}
+
+std::map<int, double> Tracker::screen_phase_shifts(const Eigen::Matrix3Xd& points,
+                                                   const PoseEstimate& e) const {
+  const PatternIndex& index = est_.index();
+  const RefineOptions& ro = est_.options().refine;
+  const int n = static_cast<int>(points.cols());
+  std::map<int, double> best;  // rows -> cheapest parity's screened cost
+  if (static_cast<int>(e.matches.size()) != n) return best;
+  // Screened like the estimator's phase sweep: one Gauss-Newton step on the relabelled
+  // dots, a dot that leaves the lattice costing as much as an unmatched one.
+  const double clip_half = 0.5 * ro.cost_clip * ro.cost_clip;
+  auto screened = [&](const std::vector<int>& labels, const Rigid& T_pv) {
+    int count = 0;
+    for (const int id : labels) count += id >= 0;
+    return gauss_newton_cost(index, points, labels, T_pv, ro) + clip_half * (n - count);
+  };
+  const Rigid T_pv = e.raw_T_viewer_projector.inverse();
+  std::vector<int> relabel(e.matches.size());
+  for (const PhaseShift& ps : index.phase_shifts()) {
+    for (std::size_t i = 0; i < relabel.size(); ++i)
+      relabel[i] = e.matches[i] >= 0 ? index.rotated_dot(ps.Q, e.matches[i]) : -1;
+    const double c = screened(relabel, Rigid{ps.Q, Eigen::Vector3d::Zero()} * T_pv);
+    auto it = best.find(ps.rows);
+    if (it == best.end() || c < it->second) best[ps.rows] = c;
+  }
+  best[0] = screened(e.matches, T_pv);
+  return best;
+}
+
+void Tracker::weigh_phase_shifts(const Eigen::Matrix3Xd& points, const PoseEstimate& e) {
+  const std::map<int, double> screen = screen_phase_shifts(points, e);
+  if (screen.empty()) return;
+  const double own = screen.at(0);
+  for (const auto& [rows, c] : screen) phase_excess_[rows] += c - own;
+  phase_dots_ += static_cast<double>(points.cols());
+}
+
+void Tracker::drop_outweighed_shifts() {
+  if (phase_dots_ < opt_.phase_evidence_dots) return;
+  double least = std::numeric_limits<double>::infinity();
+  for (const int r : phase_rows_) least = std::min(least, phase_excess_[r]);
+  std::vector<int> kept;
+  for (const int r : phase_rows_)
+    if (phase_excess_[r] - least <= opt_.phase_evidence_margin * phase_dots_) kept.push_back(r);
+  phase_rows_ = std::move(kept);
+}
+
+bool Tracker::phase_step(int& step) const {
+  if (phase_steps_.size() < static_cast<std::size_t>(opt_.phase_step_frames)) return false;
+  for (const int k : phase_steps_) {
+    const auto agree = std::count(phase_steps_.begin(), phase_steps_.end(), k);
+    if (agree + 1 >= static_cast<long>(phase_steps_.size())) {
+      step = k;
+      return true;
+    }
+  }
+  return false;
+}
+
+void Tracker::hold_phase_step(const Eigen::Matrix3Xd& points, PoseEstimate& e, const Rigid& pred) {
+  const int count = static_cast<int>(est_.index().phases().size());
+  int step = 0;
+  if (last_phase_ < 0 || frame_count_ != last_phase_frame_ + 1 || !phase_step(step) || !e.ok ||
+      e.matched_phases.size() != 1)
+    return;
+  const int d = ((last_phase_ + step - e.matched_phases[0]) % count + count) % count;
+  if (d == 0) return;
+  // The labelling that shows the expected phase: of its row shifts (d rows on, or the
+  // rest of the way round back), the one whose pose lands nearest the prediction.
+  PoseEstimate best;
+  double best_angle = std::numeric_limits<double>::infinity();
+  for (const int rows : {d, d - count}) {
+    PoseEstimate f = est_.phase_shifted(points, e, rows);
+    const double a = rotation_angle_between(f.T_viewer_projector.R, pred.R);
+    if (f.ok && a < best_angle) {
+      best_angle = a;
+      best = std::move(f);
+    }
+  }
+  // "As well" as a frame's own phase test has it (phase_margin per dot): the step held
+  // over frames outweighs the sphere map's slight preference of one frame.
+  if (!best.ok || best.cost - e.cost > est_.options().phase_margin) return;
+  best.source = e.source;
+  best.time_s += e.time_s;
+  best.cpu_time_s += e.cpu_time_s;
+  e = std::move(best);
+}
+
+void Tracker::note_phase_step(const PoseEstimate& e, bool fresh) {
+  const int count = static_cast<int>(est_.index().phases().size());
+  if (count < 2) return;
+  // A twin switch relabels every dot (phase k becomes about 3 - k): the steps reverse.
+  if (e.source == "twin") phase_steps_.clear();
+  if (fresh || e.source == "twin") last_phase_ = -1;
+  if (!e.ok || e.matched_phases.size() != 1) return;
+  const int k = e.matched_phases[0];
+  if (last_phase_ >= 0 && frame_count_ == last_phase_frame_ + 1) {
+    phase_steps_.push_back(((k - last_phase_) % count + count) % count);
+    if (phase_steps_.size() > static_cast<std::size_t>(opt_.phase_step_frames))
+      phase_steps_.erase(phase_steps_.begin());
+  }
+  last_phase_ = k;
+  last_phase_frame_ = frame_count_;
 }
 
 void Tracker::resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, bool fresh,
@@ -160,14 +273,24 @@ void Tracker::resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, boo
     const int want = static_cast<int>((timing.emission_index + known->second) % count);
     const int rows = want - e.matched_phases[0];
     if (std::find(frame.begin(), frame.end(), rows) != frame.end()) phase_rows_ = {rows};
-  } else if (fresh) {
-    phase_rows_ = frame;
   } else {
     std::vector<int> kept;
-    for (const int r : phase_rows_)
-      if (std::find(frame.begin(), frame.end(), r) != frame.end()) kept.push_back(r);
-    // None left: a frame contradicts the track's history; start over from this one.
-    phase_rows_ = kept.empty() ? frame : kept;
+    if (!fresh)
+      for (const int r : phase_rows_)
+        if (std::find(frame.begin(), frame.end(), r) != frame.end()) kept.push_back(r);
+    // A new track, a twin switch (all labels moved), or no shift left (a frame
+    // contradicts the track's history): start over from this frame.
+    if (kept.empty() || e.source == "twin") {
+      phase_rows_ = frame;
+      phase_excess_.clear();
+      phase_dots_ = 0.0;
+    } else {
+      phase_rows_ = kept;
+    }
+    if (phase_rows_.size() > 1) {
+      weigh_phase_shifts(points, e);
+      drop_outweighed_shifts();
+    }
   }
   if (phase_rows_.size() == 1 && phase_rows_[0] != 0) {
     const PoseEstimate f = est_.phase_shifted(points, e, phase_rows_[0]);
@@ -178,6 +301,7 @@ void Tracker::resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, boo
       e.raw_T_viewer_projector = f.T_viewer_projector;
       e.T_viewer_projector = pose_;
       e.source = "phase";
+      if (last_phase_ >= 0) last_phase_ = ((last_phase_ + phase_rows_[0]) % count + count) % count;
       phase_rows_ = {0};
     }
   }
@@ -189,7 +313,9 @@ void Tracker::resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, boo
   std::vector<std::vector<int>> sets;
   for (const int r : phase_rows_) {
     std::vector<int> ph;
-    for (const int k : e.matched_phases) ph.push_back(k + r);
+    // A shift of r rows carries phase k to phase k + r of the same or the next minigrid.
+    for (const int k : e.matched_phases) ph.push_back(((k + r) % count + count) % count);
+    std::sort(ph.begin(), ph.end());
     sets.push_back(std::move(ph));
   }
   e.phase_shifts = phase_rows_;
@@ -235,6 +361,7 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
   if (have_frame_ && timestamp <= last_frame_time_) have_ = false;  // clock went back: reset
   have_frame_ = true;
   last_frame_time_ = timestamp;
+  ++frame_count_;
   const int n = static_cast<int>(points.cols());
   if (have_ && timestamp - last_time_ > opt_.lost_after) have_ = false;
 
@@ -246,9 +373,11 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
     // p becomes the frame's answer: into the track, its roll twin weighed, its phase
     // bookkept (`continued`: p kept the track's labels).
     auto take = [&](PoseEstimate p, bool continued) {
+      if (continued) hold_phase_step(points, p, pred);
       const bool fresh = accept(p, timestamp);
       weigh_twin(points, p, timestamp, dt, fresh);
       resolve_phase(points, p, fresh, continued && p.source != "twin", pred, timing);
+      note_phase_step(p, fresh);
       report_identity(p);
       return p;
     };
@@ -300,6 +429,30 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
       none.cpu_time_s = f.cpu_time_s;
       return none;
     }
+    // The search's answer is the track's roll twin: one frame does not overturn the
+    // track's identity, the summed evidence does (weigh_twin). The answer's twin, refined,
+    // continues the track when it explains the frame; when it explains the dots but fails
+    // the fit test, the frame's preference is added to the evidence, and until that turns
+    // the frame gets no pose (ambiguous, the track's guess given).
+    if (opt_.resolve_twin && est_.index().has_twin() &&
+        rotation_angle_between(f.T_viewer_projector.R, pred.R) > 0.5 * M_PI) {
+      f.raw_T_viewer_projector = f.T_viewer_projector;
+      PoseEstimate g = est_.twin_of(points, f);
+      g.source = "search";
+      g.time_s += f.time_s;
+      g.cpu_time_s += f.cpu_time_s;
+      g.squares_tried = f.squares_tried;
+      g.hypotheses = f.hypotheses;
+      const bool near = passes_gate(g.T_viewer_projector, pred, dt);
+      if (g.ok && near) return take(std::move(g), false);
+      if (near && g.inliers >= opt_.min_track_fraction * f.inliers &&
+          !twin_evidence_turns(n * (f.cost - g.cost))) {
+        g.ambiguous = true;
+        g.reason =
+            "ambiguous: the frame favours the track's roll twin, the track's evidence stands";
+        return g;
+      }
+    }
     return take(std::move(f), false);
   }
   PoseEstimate f = est_.estimate(points);
@@ -308,6 +461,7 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
     const bool fresh = accept(f, timestamp);
     weigh_twin(points, f, timestamp, 0.0, fresh);
     resolve_phase(points, f, true, false, f.T_viewer_projector, timing);
+    note_phase_step(f, true);
     report_identity(f);
   }
   return f;
