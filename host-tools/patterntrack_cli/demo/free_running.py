@@ -3,8 +3,10 @@ fire on their own clocks, and the host tracks each emitter track its frames name
 
 Per module: render its emission scene (emission_scene), start patterntrackd on
 ``emissions:DIR`` with ``lock.emitters = "free-running"``, and on the host feed each
-labelled dot frame's chosen emission (``links.emission_dots``) to one Tracker per
-(module, emitter track), with the frame's timing label. Which phone an emitter track
+labelled dot frame through the host's pose loop (``session.PoseLoop``, as `track`
+runs it): the chosen emission (``links.emission_dots``) to one Tracker per (module,
+emitter track) with the frame's timing label, and a frame two tracked phones share
+split between their tracks. Which phone an emitter track
 is comes from the simulator's truth (the source's truth log: the emissions each
 exposure held) until phones can be told apart on the wire (blink / identity work);
 the errors are against the truth of that phone at the frame's scene step.
@@ -68,18 +70,6 @@ class TruthLog:
         self._offset += end
 
 
-def lifted_with_bands(frame) -> tuple[np.ndarray, np.ndarray]:
-    """(lifted points (M, 3), band of each (M,) in frame.lock.bands, -1 none)."""
-    from patterntrack import wire
-
-    pts = np.asarray(frame.points, dtype=np.float64).reshape(-1, 3)
-    lifted = (np.asarray(frame.quality).reshape(-1) & int(wire.DotQuality.LIFTED)) != 0
-    bands = np.asarray(frame.dot_bands, dtype=np.int64).reshape(-1)
-    if len(bands) != len(pts):
-        bands = np.full(len(pts), -1)
-    return pts[lifted], bands[lifted]
-
-
 def brightest_phone(rec: dict | None) -> int | None:
     """The phone whose emission the exposure held most of (truth), None: none."""
     if not rec or not rec["lit"]:
@@ -104,6 +94,7 @@ def track_free_running(demo, camera: str, order: str) -> dict:
     from patterntrack.links import emission_dots
 
     from .. import modules
+    from ..session import PoseLoop, frame_dots
 
     args, n = demo.args, demo.n
     steps = steps_for(args.seconds)
@@ -124,15 +115,15 @@ def track_free_running(demo, camera: str, order: str) -> dict:
     truth_T = {m: step_truth(streams[m], steps) for m in range(n)}
     lattice = pt.PatternModel.builtin("iphone-lidar")
     model = lattice.select("all")  # the emitter rotates through all four phases
-    trackers: dict[tuple[int, int], object] = {}
+    # The demo's phones are bare projectors (device frame = projector frame): poses
+    # are compared as T_ir_projector.
+    loops = {m: PoseLoop(model, np.eye(4)) for m in range(n)}
     votes: dict[tuple[int, int], Counter] = defaultdict(Counter)  # (module, track) -> phones
     pairs = {(m, p): PairTrack(m, p, None) for m in range(n) for p in range(n) if m != p}
     logs = {m: TruthLog(truth_logs[m]) for m in range(n)}
     locked: dict[int, list] = {m: [] for m in range(n)}  # (scene s, locked) per frame
     posed: dict[int, list] = {m: [] for m in range(n)}  # (scene s, a pose) per frame
     frames_of: Counter = Counter()
-    timed_of: Counter = Counter()
-    no_pose: dict[int, Counter] = {m: Counter() for m in range(n)}
     view = View()
     demo.host.forget_modules()
     demo.greeted.clear()
@@ -173,53 +164,44 @@ def track_free_running(demo, camera: str, order: str) -> dict:
                 t_scene = float(rec["scene_s"])
                 lock = fr.lock
                 locked[m].append((t_scene, bool(lock is not None and lock.locked)))
-                pts, bands = lifted_with_bands(fr)
-                sel = emission_dots(lock, bands)
+                dots = frame_dots(fr, fr.exposure_start_ns * 1e-9)
+                sel = emission_dots(lock, dots.bands)
                 lit_phone = brightest_phone(rec)
                 if sel.emitter is not None and lit_phone is not None:
                     votes[(m, sel.emitter)][lit_phone] += 1
-                phone = (
-                    votes[(m, sel.emitter)].most_common(1)[0][0]
-                    if sel.emitter is not None and votes[(m, sel.emitter)]
-                    else lit_phone
-                )
-                est = None
-                if sel.why:
-                    no_pose[m][sel.why] += 1
-                elif sel.keep.sum() < 4:
-                    no_pose[m]["fewer than 4 lifted dots in the emission"] += 1
-                else:
-                    key = (m, sel.emitter)
-                    if key not in trackers:
-                        trackers[key] = pt.Tracker(model)
-                    t_mod = fr.exposure_start_ns * 1e-9
-                    est = trackers[key].update(pts[sel.keep], t_mod, timing=sel.timing)
-                    timed_of[m] += sel.timing is not None
-                    if not est.ok:
-                        no_pose[m]["tracker: no pose"] += 1
+                poses = {p.emitter_track: p for p in loops[m].update(dots)}
                 t_pose = time.monotonic_ns()
-                ok = est is not None and est.ok
-                posed[m].append((t_scene, ok))
-                if phone is None or phone == m:
-                    continue  # nothing lit: a frame of no pair
-                pr = pairs[(m, phone)]
-                T = truth_T[m][int(rec["step"])].get(phone)
-                pr.times.append(t_scene)
-                pr.arrivals.append(t_rx * 1e-9)
-                pr.host_s.append((t_pose - t_rx) * 1e-9)
-                if demo.host.synced(mid):
-                    exp_host = demo.host.to_host_ns(mid, fr.exposure_start_ns)
-                    pr.latency_s.append((t_pose - exp_host) * 1e-9)
-                    pr.link_s.append((t_rx - exp_host) * 1e-9)
-                else:
-                    pr.latency_s.append(math.nan)
-                    pr.link_s.append(math.nan)
-                ok = ok and T is not None
-                pr.true.append(T[:3, 3] if T is not None else NAN3)
-                pr.true_R.append(T[:3, :3] if T is not None else NAN33)
-                pr.est.append(np.asarray(est.t) if ok else NAN3)
-                pr.est_R.append(np.asarray(est.R) if ok else NAN33)
-                pr.last = est if ok else pr.last
+                posed[m].append((t_scene, sel.emitter is not None and sel.emitter in poses))
+                # The chosen emission's track (posed or not), and any other track a
+                # collision split gave a pose.
+                for track in dict.fromkeys([sel.emitter, *poses]):
+                    if track is not None and votes[(m, track)]:
+                        phone = votes[(m, track)].most_common(1)[0][0]
+                    elif track == sel.emitter:
+                        phone = lit_phone
+                    else:
+                        continue
+                    if phone is None or phone == m:
+                        continue  # nothing lit: a frame of no pair
+                    est = poses.get(track)
+                    pr = pairs[(m, phone)]
+                    T = truth_T[m][int(rec["step"])].get(phone)
+                    pr.times.append(t_scene)
+                    pr.arrivals.append(t_rx * 1e-9)
+                    pr.host_s.append((t_pose - t_rx) * 1e-9)
+                    if demo.host.synced(mid):
+                        exp_host = demo.host.to_host_ns(mid, fr.exposure_start_ns)
+                        pr.latency_s.append((t_pose - exp_host) * 1e-9)
+                        pr.link_s.append((t_rx - exp_host) * 1e-9)
+                    else:
+                        pr.latency_s.append(math.nan)
+                        pr.link_s.append(math.nan)
+                    ok = est is not None and T is not None
+                    pr.true.append(T[:3, 3] if T is not None else NAN3)
+                    pr.true_R.append(T[:3, :3] if T is not None else NAN33)
+                    pr.est.append(est.T_ir_projector[:3, 3] if ok else NAN3)
+                    pr.est_R.append(est.T_ir_projector[:3, :3] if ok else NAN33)
+                    pr.last_position = est.T_ir_projector[:3, 3] if ok else pr.last_position
             if now - last_draw > 0.25 or not alive:
                 last_draw = now
                 progress = (now - start) / (args.seconds + 0.5)  # the source's scene time
@@ -246,8 +228,9 @@ def track_free_running(demo, camera: str, order: str) -> dict:
             "posed": int(n_posed),
             "posed_share": n_posed / frames_of[m] if frames_of[m] else 0.0,
             "posed_share_after_lock": sum(after) / len(after) if after else 0.0,
-            "timed_frames": int(timed_of[m]),
-            "no_pose": dict(no_pose[m]),
+            "timed_frames": int(loops[m].timed_frames),
+            "collision_frames": int(loops[m].collision_frames),
+            "no_pose": dict(loops[m].reasons),
             "emitter_tracks": {
                 str(track): {device_name(p): c for p, c in cnt.items()}
                 for (mm, track), cnt in sorted(votes.items())

@@ -24,7 +24,7 @@ class PairTrack:
     host_s: list = field(default_factory=list)  # decode-to-pose time on the host
     link_s: list = field(default_factory=list)  # exposure timestamp to datagram received
     arrivals: list = field(default_factory=list)  # host monotonic s of each frame
-    last: object = None
+    last_position: np.ndarray | None = None  # (3,) m, the latest posed frame's, module IR frame
     lap: int = 0  # --bench: the pass over the frames being tracked
 
     def errors(self, last: int | None = None) -> tuple[np.ndarray, np.ndarray]:

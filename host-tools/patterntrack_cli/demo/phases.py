@@ -313,7 +313,7 @@ class Demo:
                     pr.true_R.append(tr.R if tr is not None else NAN33)
                     pr.est.append(est.t if ok else NAN3)
                     pr.est_R.append(est.R if ok else NAN33)
-                    pr.last = est if ok else pr.last
+                    pr.last_position = est.t if ok else pr.last_position
                 if now - last_draw > 0.25 or not alive:
                     last_draw = now
                     if not bench:

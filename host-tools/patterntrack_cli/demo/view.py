@@ -56,11 +56,10 @@ def live_lines(pairs, received: int, progress: float, start: float) -> list[str]
         if not pr.times:
             lines.append(f"  {device_name(m)} {device_name(p)}   waiting")
             continue
-        e = pr.last
         pos = (
             "    (no estimate yet)      "
-            if e is None
-            else "({:+.3f}, {:+.3f}, {:+.3f})".format(*np.asarray(e.t))
+            if pr.last_position is None
+            else "({:+.3f}, {:+.3f}, {:+.3f})".format(*pr.last_position)
         )
         recent, recent_a = (e[np.isfinite(e)] for e in pr.errors(last=15))
         arr = pr.arrivals[-31:]
