@@ -194,7 +194,7 @@ class PoseLoop:
         shares = {key: np.ones(len(points), bool)}
         priors = self._priors(dots.module_id, dots.t) if sel.emitter is not None else {}
         if len(points) and any(k != key for k in priors):
-            masks = split_between_tracks(points, priors, self.model)
+            masks = split_between_tracks(points, priors, self.model, favoured=key)
             if any(k != key for k in masks):  # another tracked peer's dots are here
                 self.collision_frames += 1
                 claimed = np.any(list(masks.values()), axis=0)
