@@ -298,12 +298,6 @@ def test_capture_folder_run_with_the_passive_lock_labels_frames(tmp_path, capsys
     assert all(len(d.lock.bands) >= 1 and (d.bands >= 0).any() for d in frames)
 
 
-def _turn(axis, angle: float) -> np.ndarray:
-    k = np.asarray(axis, float) / np.linalg.norm(axis)
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
-
-
 def one_band_frame(seq: int, px, pts, emitter: int) -> wire.DotFrame:
     """All dots in one band, labelled as the caught emission of `emitter`: what a rolling
     shutter shows when two phones' pulses coincide (same rows, one band)."""
@@ -320,12 +314,14 @@ def one_band_frame(seq: int, px, pts, emitter: int) -> wire.DotFrame:
 @needs_tracker
 def test_two_peers_in_one_exposure_are_split_between_their_tracks():
     from fake_module import peer_dots
+    from patterntrack.rigid_motion import exp_rotation
 
     model, T_dp = peer_model("iphone-13-pro")
     loop = PoseLoop(model, T_dp)
+    axis_a, axis_b = np.array([1, 0.2, 0]), np.array([0.2, 1, 0])
     truth = {
-        EMITTER: (_turn([1, 0.2, 0], 0.3), np.array([-0.3, 0.0, 0.0])),
-        OTHER: (_turn([0.2, 1, 0], -0.3), np.array([0.35, 0.05, 0.1])),
+        EMITTER: (exp_rotation(0.3 * axis_a / np.linalg.norm(axis_a)), np.array([-0.3, 0.0, 0.0])),
+        OTHER: (exp_rotation(-0.3 * axis_b / np.linalg.norm(axis_b)), np.array([0.35, 0.05, 0.1])),
     }
     dots = {e: peer_dots(R, t) for e, (R, t) in truth.items()}
     seq = 0

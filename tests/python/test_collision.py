@@ -6,24 +6,15 @@ import numpy as np
 import patterntrack as pt
 from fake_module import peer_dots
 from patterntrack.collision import split_between_tracks
+from patterntrack.rigid_motion import exp_rotation
 
 MODEL = pt.PatternModel.builtin("iphone-lidar")
-
-
-def _turn(v) -> np.ndarray:
-    v = np.asarray(v, float)
-    a = np.linalg.norm(v)
-    if a < 1e-12:
-        return np.eye(3)
-    k = v / a
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
 
 
 def _peer(rng):
     """A projector 0.4-0.9 m above the 0.8 m plane, turned up to ~20 deg, and its dots."""
     while True:
-        R = _turn(rng.normal(0, 0.2, 3))
+        R = exp_rotation(rng.normal(0, 0.2, 3))
         t = np.array([rng.uniform(-0.4, 0.4), rng.uniform(-0.3, 0.3), rng.uniform(-0.1, 0.4)])
         _, pts = peer_dots(R, t)
         if len(pts) >= 30:
@@ -36,7 +27,7 @@ def _predicted(R, t, rng):
     deg/s and 0.2 m/s at 30 FPS would be 0.67 deg and 7 mm)."""
     turn = rng.normal(0, 1, 3)
     move = rng.normal(0, 1, 3)
-    dR = _turn(turn / np.linalg.norm(turn) * np.radians(0.1))
+    dR = exp_rotation(turn / np.linalg.norm(turn) * np.radians(0.1))
     return dR @ R, t + 0.001 * move / np.linalg.norm(move)
 
 

@@ -7,20 +7,10 @@ import math
 import numpy as np
 import pytest
 from patterntrack.peer_identity import IdentityParams, PeerIdentifier
-from patterntrack.rigid_motion import interpolate_pose
+from patterntrack.rigid_motion import exp_rotation, interpolate_pose
 
 FPS = 30.0  # module dot frames, Hz
 STREAM_HZ = 10.0  # phone pose stream, Hz
-
-
-def _rotation(v) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
-    a = np.linalg.norm(v)
-    if a < 1e-12:
-        return np.eye(3)
-    k = v / a
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
 
 
 def _pose(R, t) -> np.ndarray:
@@ -38,24 +28,25 @@ class HandHeld:
         self.freq = rng.uniform(0.15, 0.6, (2, 3, 3))  # Hz: (trans/rot, axis, term)
         self.phase = rng.uniform(0, 2 * math.pi, (2, 3, 3))
         self.amplitude = amplitude
-        self.origin = _pose(_rotation(rng.normal(0, 1, 3)), rng.uniform(-2, 2, 3))
+        self.origin = _pose(exp_rotation(rng.normal(0, 1, 3)), rng.uniform(-2, 2, 3))
 
     def at(self, t: float) -> np.ndarray:
         s = np.sin(2 * math.pi * self.freq * t + self.phase).sum(axis=2) / 3
         a = self.amplitude
-        motion = _pose(_rotation(s[1] * math.radians(15) * a), s[0] * 0.15 * a)
+        motion = _pose(exp_rotation(s[1] * math.radians(15) * a), s[0] * 0.15 * a)
         return self.origin @ motion
 
 
 def _noisy(T: np.ndarray, rng, trans_m: float, rot_deg: float) -> np.ndarray:
-    return T @ _pose(_rotation(rng.normal(0, math.radians(rot_deg), 3)), rng.normal(0, trans_m, 3))
+    turn = exp_rotation(rng.normal(0, math.radians(rot_deg), 3))
+    return T @ _pose(turn, rng.normal(0, trans_m, 3))
 
 
 def _feed(ident, phones: dict, tracks: dict, seconds: float, seed: int = 0, lag_s: float = 0.0):
     """Streams `phones` (name -> HandHeld) and observes `tracks` (key -> HandHeld) from
     another world (a fixed transform per track) with estimator noise (1 cm, 0.5 deg)."""
     rng = np.random.default_rng(seed)
-    worlds = {k: _pose(_rotation(rng.normal(0, 1, 3)), rng.uniform(-3, 3, 3)) for k in tracks}
+    worlds = {k: _pose(exp_rotation(rng.normal(0, 1, 3)), rng.uniform(-3, 3, 3)) for k in tracks}
     for k in range(int(seconds * FPS)):
         t = k / FPS
         for key, body in tracks.items():
@@ -119,7 +110,7 @@ def test_bad_poses_are_refused_and_counted():
 
 def test_interpolate_pose_halves_rotation_and_translation():
     T0 = np.eye(4)
-    T1 = _pose(_rotation([0, 0, math.radians(40)]), [0.2, 0, 0])
+    T1 = _pose(exp_rotation(np.array([0, 0, math.radians(40)])), [0.2, 0, 0])
     mid = interpolate_pose(T0, T1, 0.5)
     angle = math.degrees(math.acos((np.trace(mid[:3, :3]) - 1) / 2))
     assert angle == pytest.approx(20.0, abs=1e-6)

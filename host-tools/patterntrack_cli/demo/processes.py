@@ -20,14 +20,20 @@ class ModuleProcesses:
         self.firmware, self.work, self.keys, self.host_port = firmware, work, keys, host_port
         self.logs: dict[int, Path] = {}
 
-    def config(self, i: int, folder: Path, fps: float, start_with_schedule: bool = False) -> Path:
+    def _identity(self, i: int) -> dict:
+        """Module i's id, pairing key file (written here) and replay counter file."""
         key_file = self.work / f"{device_name(i)}.key"
         key_file.write_text(self.keys[module_id(i)].hex())
+        return {
+            "module_id": module_id(i),
+            "key_file": str(key_file),
+            "counter_file": str(self.work / f"{device_name(i)}.counter"),
+        }
+
+    def config(self, i: int, folder: Path, fps: float, start_with_schedule: bool = False) -> Path:
         return modules.write_config(
             self.work / f"{device_name(i)}-{folder.name}.json",
-            module_id=module_id(i),
-            key_file=str(key_file),
-            counter_file=str(self.work / f"{device_name(i)}.counter"),
+            **self._identity(i),
             # sim: a camera stream at fps (0: as fast as the module takes frames)
             sim={"dir": str(folder), "fps": fps, "start_with_schedule": start_with_schedule},
             # The camera's frame queue: CAMERA_QUEUE_S of frames at this rate (a module
@@ -42,13 +48,9 @@ class ModuleProcesses:
         camera `camera` (emission_scene.CAMERAS: preset, sensor, line us, sensor rows
         per stream row, shortest frame us)."""
         _preset, sensor, line_us, rows_per_row, min_frame_us = camera
-        key_file = self.work / f"{device_name(i)}.key"
-        key_file.write_text(self.keys[module_id(i)].hex())
         return modules.write_config(
             self.work / f"{device_name(i)}-{folder.name}.json",
-            module_id=module_id(i),
-            key_file=str(key_file),
-            counter_file=str(self.work / f"{device_name(i)}.counter"),
+            **self._identity(i),
             camera={
                 "sensor": sensor,
                 "width": 640,
