@@ -39,6 +39,9 @@ from .module_link import module_hex
 
 REPO = Path(__file__).resolve().parents[2]
 PRIOR_MAX_AGE_S = 0.5  # a track's last pose predicts its dots for this long (s)
+# Tracker sources of a pose that moved the track onto another labelling of the dots:
+# the poses before it were of another orientation (docs/phases.md).
+RELABELLING_SOURCES = ("twin", "phase")
 
 
 class SessionError(Exception):
@@ -130,6 +133,7 @@ class PeerPose:
     emission_index: int | None = None  # that emitter's emission the dots came from
     dots_left_out: int = 0  # lifted dots of the frame from other bands / emissions
     phone: str | None = None  # the paired phone this emitter track is, once told
+    relabelled: bool = False  # the track just moved onto a relabelling (roll twin, phase)
 
 
 @dataclass
@@ -260,6 +264,7 @@ class PoseLoop:
         return PeerPose(
             f"{module_hex(dots.module_id)}/{peer}", module_hex(dots.module_id), dots.t, T,
             frame, inl, rms, quality, se3(est.R, est.t), emitter, index,
+            relabelled=str(getattr(est, "source", "")) in RELABELLING_SOURCES,
         )  # fmt: skip
 
     def describe_split(self) -> str:
@@ -275,18 +280,42 @@ class PoseLoop:
         )
 
 
+OWN_EMITTER_TOL_M = 0.05  # a track posed this close to the module's own LiDAR is it
+OWN_EMITTER_TOL_RAD = math.radians(10.0)  # ... and turned at most this far from it
+
+
+def is_own_emitter(T_ir_projector: np.ndarray, T_ir_own_projector: np.ndarray) -> bool:
+    """Whether a pose of an emitter track (4x4, module IR camera frame) is the module's
+    own phone's LiDAR: that sits a few cm from the camera, rigidly (the pairing's
+    T_phone_ir and the phone's T_device_projector), where no peer's can be."""
+    d = np.linalg.inv(T_ir_own_projector) @ T_ir_projector
+    if not np.isfinite(d).all():
+        return False
+    cos = np.clip((np.trace(d[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
+    return float(np.linalg.norm(d[:3, 3])) < OWN_EMITTER_TOL_M and (
+        math.acos(cos) < OWN_EMITTER_TOL_RAD
+    )
+
+
 class PhoneNames:
     """Names a free-running module's emitter tracks after the phones they are
     (`patterntrack.peer_identity`): feed every phone's streamed pose with `add_phone`
     and let `name` label each world-frame pose; a track is re-judged at most every
     `every_s` seconds. A name is kept through stretches too still to tell apart and
-    dropped once no phone moves like the track."""
+    dropped once no phone moves like the track. A pose that moved its track onto a
+    relabelling (`relabelled`: the roll twin, another phase) starts the track's motion
+    history over, keeping its name: the poses before it turned another way.
 
-    def __init__(self, every_s: float = 0.5) -> None:
+    `own_emitters` (module hex -> T_ir_projector of its own phone's LiDAR, 4x4) names a
+    module's own phone from one pose: a track posed where that LiDAR sits
+    (`is_own_emitter`) is the observer, without waiting for motion."""
+
+    def __init__(self, every_s: float = 0.5, own_emitters: dict | None = None) -> None:
         from patterntrack.peer_identity import PeerIdentifier
 
         self.identifier = PeerIdentifier()
         self.every_s = every_s
+        self.own_emitters = dict(own_emitters or {})
         self._judged: dict[str, tuple[float, str | None]] = {}
         self._lock = threading.Lock()  # phone poses arrive on the stream's thread
 
@@ -294,10 +323,24 @@ class PhoneNames:
         with self._lock:
             self.identifier.add_phone(name, t, T_world_phone)
 
-    def name(self, pose: PeerPose) -> str | None:
+    def name(self, pose: PeerPose, observer: str | None = None) -> str | None:
+        """The phone `pose`'s emitter track is (also set as `pose.phone`), or None while
+        it cannot tell; `observer`: the name of the phone whose module saw it."""
+        own = self.own_emitters.get(pose.module)
+        if (
+            observer is not None
+            and own is not None
+            and pose.emitter_track is not None
+            and is_own_emitter(pose.T_ir_projector, own)
+        ):
+            self._judged[pose.peer] = (pose.t, observer)
+            pose.phone = observer
+            return observer
         if pose.frame != "phone_world" or pose.emitter_track is None:
             return None  # only world poses of emitter tracks can be compared
         with self._lock:
+            if pose.relabelled:  # its earlier poses moved another way: start over
+                self.identifier.forget_track(pose.peer)
             self.identifier.add_track(pose.peer, pose.t, pose.T)
         last_t, phone = self._judged.get(pose.peer, (-math.inf, None))
         if pose.t - last_t >= self.every_s:

@@ -11,7 +11,7 @@ from patterntrack.wire import type_name as wire_type_name
 
 from .cli import CommandError
 from .live import open_sources, paired_records
-from .module_link import LinkError
+from .module_link import LinkError, module_hex
 from .phone_stream import DEFAULT_PORT, PhoneStream, PhoneStreamError
 from .session import PhoneNames, PoseLoop, SessionError, live_dots, se3
 from .track_common import (
@@ -63,6 +63,22 @@ def _surface_message(n: np.ndarray, d: float, surface_id: int):
     return s
 
 
+def own_emitters(recs: list[dict], T_phone_ir: dict[int, np.ndarray]) -> dict:
+    """Module hex -> T_ir_projector of its own phone's LiDAR (4x4), for the paired
+    modules with a calibrated T_phone_ir on a phone model patterns/devices.json knows."""
+    from .pair import phone_models
+
+    phones = phone_models()
+    out = {}
+    for r in recs:
+        mid = int(r["module_id"], 16)
+        dev = phones.get(r.get("phone") or "")
+        if mid in T_phone_ir and dev is not None:
+            T_dp = se3(dev["T_device_projector"]["R"], dev["T_device_projector"]["t"])
+            out[module_hex(mid)] = np.linalg.inv(T_phone_ir[mid]) @ T_dp
+    return out
+
+
 def _plan_capture(host, planner, module_id: int, track: int, phone_of_track, own_phone) -> None:
     """Sends the module a capture plan that leaves out its own phone's emitter tracks
     once they are named (and again when they change)."""
@@ -88,7 +104,7 @@ def run(args) -> int:
         if r.get("T_phone_ir"):
             T_phone_ir[int(r["module_id"], 16)] = se3(r["T_phone_ir"]["R"], r["T_phone_ir"]["t"])
     phone = None
-    names = PhoneNames()
+    names = PhoneNames(own_emitters=own_emitters(recs, T_phone_ir))
     if not args.no_phone:
         try:
             phone = PhoneStream("0.0.0.0", args.phone_port, observer=args.phone_name)
@@ -146,7 +162,8 @@ def run(args) -> int:
                         print(f"module {dots.module_id:016x}: free-running emitters (lock "
                               "labels): one tracker per emitter track")  # fmt: skip
                     for pose in loop.update(dots, T_wp):
-                        phone_of_track = names.name(pose)
+                        observer = phone.observer if phone is not None else None
+                        phone_of_track = names.name(pose, observer)
                         if pose.emitter_track is not None and phone is not None:
                             _plan_capture(s, planner, dots.module_id, pose.emitter_track,
                                           phone_of_track, phone.observer)  # fmt: skip

@@ -254,10 +254,14 @@ class OwnPhoneNames:
     """Stands in for PhoneNames: names EMITTER's track as the observer phone "alice"
     (the module's own emitter), every other track unknown."""
 
+    def __init__(self, own_emitters=None) -> None:
+        self.own_emitters = own_emitters
+
     def add_phone(self, *args) -> None:
         pass
 
-    def name(self, pose):
+    def name(self, pose, observer=None):
+        assert observer == "alice"  # the observer named by --phone-name
         pose.phone = "alice" if pose.emitter_track == EMITTER else None
         return pose.phone
 

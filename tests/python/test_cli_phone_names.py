@@ -57,3 +57,68 @@ def test_poses_outside_the_world_frame_or_slots_are_not_named():
     slot = _pose("m1/slot1", 0.0, np.eye(4))
     slot.emitter_track = None
     assert names.name(slot) is None
+
+
+def test_the_modules_own_lidar_is_named_from_one_pose_and_nothing_else_is():
+    from patterntrack.rigid_motion import exp_rotation
+    from patterntrack_cli.session import is_own_emitter
+
+    own = np.eye(4)
+    own[:3, 3] = [0.021, 0.012, 0.004]  # the clip-on beside the phone's LiDAR, IR frame
+    names = PhoneNames(own_emitters={"m1": own})
+
+    def pose(T_ir_projector: np.ndarray, module: str = "m1") -> PeerPose:
+        p = _pose("m1/emitter3", 0.0, np.eye(4), frame="module_ir")
+        p.module, p.T_ir_projector = module, T_ir_projector
+        return p
+
+    near = own.copy()
+    near[:3, 3] += [0.01, -0.005, 0.008]  # the estimate's error at a few cm baseline
+    near[:3, :3] = exp_rotation(np.radians([2.0, -1.0, 1.0]))
+    assert is_own_emitter(near, own)
+    assert names.name(pose(near), observer="alice") == "alice"
+    # A peer across the table, a pose turned past the tolerance, another module's
+    # track, or no observer named: not the module's own LiDAR.
+    peer = np.eye(4)
+    peer[:3, 3] = [0.3, -0.1, 1.1]
+    turned = own.copy()
+    turned[:3, :3] = exp_rotation(np.radians([0.0, 25.0, 0.0]))
+    broken = np.full((4, 4), np.nan)
+    assert not is_own_emitter(peer, own) and not is_own_emitter(turned, own)
+    assert not is_own_emitter(broken, own)
+    assert names.name(pose(peer), observer="alice") is None
+    assert names.name(pose(near, module="m2"), observer="alice") is None
+    assert names.name(pose(near)) is None
+
+
+class _Twin:
+    """A body's roll twin: the same device turned half a turn about its own z axis, as
+    a track on the pattern's twin poses it (it moves the other way about that axis)."""
+
+    def __init__(self, body):
+        self.body = body
+        self.flip = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+    def at(self, t: float) -> np.ndarray:
+        return self.body.at(t) @ self.flip
+
+
+def test_a_track_that_leaves_the_roll_twin_is_named_from_its_poses_after():
+    def run(mark_relabelling: bool):
+        a, b = HandHeld(25), HandHeld(26)
+        names = PhoneNames()
+        phones = {"alice": a, "bob": b}
+        before = _run(names, phones, {"m1/emitter1": _Twin(a)}, 0, 3)  # on the twin
+        assert before == {"m1/emitter1": None}
+        # The tracker moves onto the truth (source "twin"): that pose is relabelled.
+        offset = np.eye(4)
+        offset[:3, 3] = [0.5, -1.0, 2.0]  # the observer's world, as _run has it
+        switch = _pose("m1/emitter1", 3.0, offset @ a.at(3.0))
+        switch.relabelled = mark_relabelling
+        names.name(switch)
+        return _run(names, phones, {"m1/emitter1": a}, 3 + 1 / 30, 4)["m1/emitter1"]
+
+    # Within 4 s of the switch its own motion names it; with the twin's poses still in
+    # the history (no relabelling mark), the same poses do not.
+    assert run(mark_relabelling=True) == "alice"
+    assert run(mark_relabelling=False) is None
