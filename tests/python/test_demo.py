@@ -38,6 +38,40 @@ def test_clean_superframe_captures_each_peer_once():
         assert times == sorted(times) and 4 / 30 <= times[0] < 5 / 30
 
 
+def test_phone_streams_move_like_the_phones_in_worlds_of_their_own():
+    from patterntrack.rigid_motion import rotation_angle
+    from patterntrack_cli.demo.phone_apps import PhoneApps
+    from patterntrack_cli.session import se3
+
+    apps = PhoneApps(3, seed=5, t0=2.0)
+
+    def relative(Ti, Tj):
+        return np.linalg.inv(Ti) @ Tj
+
+    for p in range(3):
+        # Over 0.5 s (15 samples) the stream's own motion is the phone's true motion,
+        # to within the AR jitter and drift; the AR world's origin cancels.
+        (ta, A), (tb, B) = apps.sample(p, 3), apps.sample(p, 18)
+        Pa = demo.projector_pose(p, 3, 2.0 + ta, 5)
+        Pb = demo.projector_pose(p, 3, 2.0 + tb, 5)
+        M, M_true = relative(A, B), relative(se3(Pa.R, Pa.t), se3(Pb.R, Pb.t))
+        assert np.linalg.norm(M[:3, 3] - M_true[:3, 3]) < 0.015
+        assert np.degrees(rotation_angle(M[:3, :3].T @ M_true[:3, :3])) < 0.6
+        # ... while the world pose itself is far from the table frame's (its own origin).
+        assert np.linalg.norm(A[:3, 3] - Pa.t) > 0.05
+    # Fed up to a time, the host has every phone's samples up to it, once each.
+    fed = []
+
+    class Names:
+        def add_phone(self, name, t, T):
+            fed.append((name, t))
+
+    apps.feed_until(Names(), 0.1)
+    apps.feed_until(Names(), 0.1)
+    assert len(fed) == 3 * 4 and max(t for _, t in fed) == pytest.approx(0.1)
+    assert {name for name, _ in fed} == {"phone-A", "phone-B", "phone-C"}
+
+
 def test_shared_slot_renders_both_patterns(tmp_path):
     # Phones A and B share slot 0, C is alone in slot 1; A's module looks in both.
     sched = _schedule([0, 0, 1])
@@ -244,20 +278,22 @@ def test_bench_reports_throughput_against_real_time(tmp_path):
 
 
 @pytest.mark.skipif(not FIRMWARE.is_file(), reason="needs the release build of patterntrackd")
-def test_free_running_phones_are_locked_on_and_tracked(tmp_path):
-    # Real patterntrackd processes on the emissions: source, their passive locks steering
-    # the simulated IMX296 triggers; the host poses the chosen emission of each frame.
+def test_free_running_phones_are_locked_on_tracked_and_named(tmp_path):
+    # The default run: real patterntrackd processes on the emissions: source, their
+    # passive locks steering the simulated IMX296 triggers; the host poses the chosen
+    # emission of each frame and names each emitter track from the phones' AR streams.
     out = tmp_path / "free"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, "-m", "patterntrack_cli.cli", "demo", "--seconds", "3"]
-    cmd += ["--emitters", "free-running", "--out", str(out), "--firmware", str(FIRMWARE)]
+    cmd = [sys.executable, "-m", "patterntrack_cli.cli", "demo", "--seconds", "6"]
+    cmd += ["--out", str(out), "--firmware", str(FIRMWARE)]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=400, env=env)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["emitters"] == "free-running" and "emitters: free-running" in r.stdout
     timing = summary["emitter_timing"]
     assert timing["phase_timing"] == "one-phase-per-cycle"
-    assert timing["camera"] == "imx296-trigger" and timing["peer_identity"] == "simulator truth"
+    assert timing["camera"] == "imx296-trigger"
+    assert timing["peer_identity"].startswith("motion consistency")
     assert set(timing["phones"]) == {"phone-A", "phone-B"}
     for ph in timing["phones"].values():
         assert abs(ph["clock_offset_ppm"]) <= 50
@@ -268,8 +304,26 @@ def test_free_running_phones_are_locked_on_and_tracked(tmp_path):
         assert m["timed_frames"] >= 20, (name, m)
         assert m["posed_share_after_lock"] >= 0.8, (name, m)
         peer = "phone-B" if name == "phone-A" else "phone-A"
-        votes = max(m["emitter_tracks"].values(), key=lambda v: sum(v.values()))
+        main = max(m["emitter_tracks"].values(), key=lambda tr: sum(tr["truth"].values()))
+        votes = main["truth"]
         assert votes.get(peer, 0) >= 0.95 * sum(votes.values()), (name, m["emitter_tracks"])
+        # Its own phone's LiDAR is named from one pose and left out by a capture plan.
+        tracks = m["emitter_tracks"].values()
+        own = [tr for tr in tracks if max(tr["truth"], key=tr["truth"].get) == name]
+        assert all(tr["named"] == name and tr["named_after_s"] == 0 for tr in own), own
+        assert m["capture_plans_applied"] >= (1 if own else 0), (name, m)
+        # No track is ever given a wrong name.
+        assert all(tr["named_wrong"] == 0 for tr in m["emitter_tracks"].values()), m
+        # Frames without a pose are counted by cause, not one key per frame's figures.
+        assert all(not any(c.isdigit() for c in why) for why in m["no_pose"]), m["no_pose"]
+    # The host names peers from their motion alone once it has seen enough of it: a
+    # track that spent its first seconds on the roll twin may still be unnamed.
+    named = [
+        tr["named"] == ("phone-B" if name == "phone-A" else "phone-A")
+        for name, m in summary["modules"].items()
+        for tr in m["emitter_tracks"].values()
+    ]
+    assert any(named), summary["modules"]
     for pair in ("phone-A->phone-B", "phone-B->phone-A"):
         st = summary["pairs"][pair]
         assert st["frames"] >= 30 and st["pos_cm_median"] < 2.0, (pair, st)
@@ -279,5 +333,5 @@ def test_free_running_phones_are_locked_on_and_tracked(tmp_path):
 
 
 def test_free_running_options_are_checked(capsys):
-    assert main(["demo", "--emitters", "free-running", "--bench"]) == 1
+    assert main(["demo", "--bench"]) == 1  # free-running by default
     assert "--emitters controlled-slots" in capsys.readouterr().err

@@ -40,8 +40,7 @@ from .summary import (
     summarize,
 )
 
-DEFAULT_EMITTERS = "controlled-slots"
-FREE_RUNNING_SECONDS = 4.0  # default scene time of a free-running run (render cost)
+DEFAULT_EMITTERS = "free-running"
 
 
 def register(sub) -> None:
@@ -101,8 +100,6 @@ def run(args) -> int:
     if not 2 <= args.devices <= MAX_DEVICES:
         raise CommandError(f"--devices must be 2..{MAX_DEVICES}, got {args.devices}")
     free = args.emitters == "free-running"
-    if args.seconds is None and free:
-        args.seconds = FREE_RUNNING_SECONDS if args.devices == 2 else DEFAULT_SECONDS_MORE
     if args.seconds is None:
         args.seconds = DEFAULT_SECONDS_TWO if args.devices == 2 else DEFAULT_SECONDS_MORE
     if free and args.bench:
@@ -267,6 +264,19 @@ def run(args) -> int:
         shutil.rmtree(work, ignore_errors=True)
 
 
+def describe_identity(track: dict) -> str:
+    """Which phone the host named an emitter track, graded against the truth."""
+    truth = max(track["truth"], key=track["truth"].get)
+    if track["named"] is None:
+        why = track["identifier"]["reason"]
+        return f"not named yet: {why} ({track['poses']} poses; it is {truth})"
+    verdict = "right" if track["named"] == truth else f"WRONG, it is {truth}"
+    return (
+        f"named {track['named']} ({verdict}) {track['named_after_s']:.1f} s after its first "
+        f"pose; {track['named_wrong']} of {track['named_poses']} named poses wrong"
+    )
+
+
 def _run_free_running(args, demo: Demo, out: Path, t0: float) -> int:
     """The default run: free-running phones, the modules' passive locks, summary."""
     from .free_running import track_free_running
@@ -288,6 +298,8 @@ def _run_free_running(args, demo: Demo, out: Path, t0: float) -> int:
             f"its frames, {100 * st['posed_share_after_lock']:.1f} % once locked "
             f"({st['timed_frames']} with the timing label)"
         )
+        for track, tr in st["emitter_tracks"].items():
+            print(f"    emitter track {track}: {describe_identity(tr)}")
     png = out / "demo.png"
     plot(res, args.seed, args.devices, png)
     summary = {

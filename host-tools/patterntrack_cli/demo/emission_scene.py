@@ -158,9 +158,7 @@ def emission_scene_jobs(module: int, n: int, folder: Path, steps: int, t0: float
     (peer, phase)."""
     base = {"module": module, "n": n, "steps": steps, "t0": t0, "seed": seed}
     jobs = [{**base, "phone": None, "phase": None, "folder": str(folder / "background")}]
-    for p in range(n):
-        if p == module:
-            continue  # its own phone's emitter is not rendered (as in the slot model)
+    for p in range(n):  # its own phone's LiDAR lights the table beside its camera too
         for k in range(4):
             jobs.append(
                 {**base, "phone": p, "phase": k, "folder": str(folder / f"emitter-{p}-phase-{k}")}
@@ -177,7 +175,7 @@ def write_manifest(
     seed: int,
     truth_log: Path,
 ) -> dict:
-    """manifest.json of one module's emission scene (its own phone left out)."""
+    """manifest.json of one module's emission scene (every phone, its own included)."""
     preset = CAMERAS[camera][0]
     m = {
         "format": "patterntrack-emission-scene",
@@ -190,7 +188,7 @@ def write_manifest(
         "step_s": 1.0 / STEP_HZ,
         "steps": steps,
         "start_lead_s": START_LEAD_S,
-        "emitters": [e.manifest() for e in emitters if e.phone != module],
+        "emitters": [e.manifest() for e in emitters],
         "truth_log": str(truth_log),
     }
     folder.mkdir(parents=True, exist_ok=True)

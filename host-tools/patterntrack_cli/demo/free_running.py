@@ -6,10 +6,11 @@ Per module: render its emission scene (emission_scene), start patterntrackd on
 labelled dot frame through the host's pose loop (``session.PoseLoop``, as `track`
 runs it): the chosen emission (``links.emission_dots``) to one Tracker per (module,
 emitter track) with the frame's timing label, and a frame two tracked phones share
-split between their tracks. Which phone an emitter track
-is comes from the simulator's truth (the source's truth log: the emissions each
-exposure held) until phones can be told apart on the wire (blink / identity work);
-the errors are against the truth of that phone at the frame's scene step.
+split between their tracks. The host names each emitter track after the phone whose
+own AR stream moves the same way (``session.PhoneNames`` over the phone apps'
+streams, phone_apps), as `track` does. The simulator's truth log (the emissions each
+exposure held) only grades: each track's errors are against the truth of the phone
+it is, and the host's names against that phone.
 """
 
 from __future__ import annotations
@@ -17,13 +18,13 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import time
 from collections import Counter, defaultdict
 from pathlib import Path
 
 import numpy as np
 
-from .cpu import CpuMeter
 from .emission_scene import (
     CAMERAS,
     ORDERS,
@@ -35,9 +36,10 @@ from .emission_scene import (
     write_manifest,
 )
 from .pairs import PairTrack
-from .scene import device_name
-from .settings import DEVICE_ID_BASE, FREE_RUNNING_HOST_NICE, NAN3, NAN33
-from .view import View, live_lines
+from .phone_apps import PhoneApps
+from .receive import ReceiveLoop
+from .scene import device_name, module_id
+from .settings import FREE_RUNNING_HOST_NICE
 
 LOCK_RUN_FRAMES = 10  # "locked": the first of this many locked frames in a row
 SCENE_T0_S = 2.0  # scene time of the first step (the table scene's phones settle)
@@ -87,14 +89,63 @@ def first_lock(locked: list[tuple[float, bool]]) -> float | None:
     return None
 
 
+class TrackIdentity:
+    """The host's name for one emitter track, pose by pose (scene s, name or None)."""
+
+    def __init__(self, first_pose_s: float):
+        self.first_pose_s = first_pose_s
+        self.names: list[tuple[float, str | None]] = []
+
+    def add(self, t: float, name: str | None) -> None:
+        self.names.append((t, name))
+
+    def figures(self, truth: str, answer) -> dict:
+        """The summary's figures against the phone the track truly is; `answer`: the
+        identifier's last word on it (peer_identity.Identity)."""
+        named = [(t, name) for t, name in self.names if name is not None]
+        return {
+            "identifier": {
+                "motions": answer.motions,
+                "mean_cost": answer.mean_cost if math.isfinite(answer.mean_cost) else None,
+                "margin": answer.margin if math.isfinite(answer.margin) else None,
+                "reason": answer.reason,
+            },
+            "poses": len(self.names),
+            "named_poses": len(named),
+            "named_wrong": sum(name != truth for _, name in named),
+            "named_after_s": named[0][0] - self.first_pose_s if named else None,
+            "named": named[-1][1] if named else None,
+        }
+
+
+def reasons_by_cause(reasons: dict[str, int]) -> dict[str, int]:
+    """Frames without a pose by cause: each reason with its figures replaced by '#'
+    ("rms 0.126 pitch" and "rms 0.2 pitch" are one cause)."""
+    out: Counter = Counter()
+    for why, count in reasons.items():
+        out[re.sub(r"\d+(\.\d+)?", "#", why)] += count
+    return dict(out.most_common())
+
+
+def plans_applied(demo, mid: int) -> int:
+    """Capture plans module `mid` acknowledged as applied."""
+    from patterntrack import wire
+
+    return sum(
+        m == mid and a.acked_type == wire.MsgType.CAPTURE_PLAN and a.code == wire.Error.OK
+        for m, a in demo.host.acks
+    )
+
+
 def track_free_running(demo, camera: str, order: str) -> dict:
     """Render, run and track; the result has the tracking phase's keys (summary) plus
     "free_running": lock and tracking figures per module and the emitter model."""
     import patterntrack as pt
-    from patterntrack.links import emission_dots
+    from patterntrack.links import OwnEmitterPlanner, emission_dots
+    from patterntrack.sim.scenes import own_projector_extrinsic
 
-    from .. import modules
-    from ..session import PoseLoop, frame_dots
+    from ..module_link import module_hex
+    from ..session import PhoneNames, PoseLoop, frame_dots, se3
 
     args, n = demo.args, demo.n
     steps = steps_for(args.seconds)
@@ -109,22 +160,29 @@ def track_free_running(demo, camera: str, order: str) -> dict:
     render_emission_scenes(
         jobs,
         args.jobs,
-        label=f"rendering emissions ({n} modules x {n - 1} phones x 4 phases, "
+        label=f"rendering emissions ({n} modules x {n} phones x 4 phases, "
         f"{steps} steps of {args.seconds:g} s)",
     )
     truth_T = {m: step_truth(streams[m], steps) for m in range(n)}
     lattice = pt.PatternModel.builtin("iphone-lidar")
     model = lattice.select("all")  # the emitter rotates through all four phases
     # The demo's phones are bare projectors (device frame = projector frame): poses
-    # are compared as T_ir_projector.
-    loops = {m: PoseLoop(model, np.eye(4)) for m in range(n)}
+    # are compared as T_ir_projector; the pairing's T_phone_ir is the clip-on's.
+    E = own_projector_extrinsic()  # T_ir_projector of a module's own phone's LiDAR
+    T_ir_own = se3(E.R, E.t)
+    T_phone_ir = np.linalg.inv(T_ir_own)
+    loops = {m: PoseLoop(model, np.eye(4), {module_id(m): T_phone_ir}) for m in range(n)}
+    apps = PhoneApps(n, demo.seed, SCENE_T0_S)
+    names = PhoneNames(own_emitters={module_hex(module_id(m)): T_ir_own for m in range(n)})
+    planner = OwnEmitterPlanner()  # each module is asked to leave its own phone out
+    plans_sent: Counter = Counter()
     votes: dict[tuple[int, int], Counter] = defaultdict(Counter)  # (module, track) -> phones
+    identity: dict[tuple[int, int], TrackIdentity] = {}
     pairs = {(m, p): PairTrack(m, p, None) for m in range(n) for p in range(n) if m != p}
     logs = {m: TruthLog(truth_logs[m]) for m in range(n)}
     locked: dict[int, list] = {m: [] for m in range(n)}  # (scene s, locked) per frame
     posed: dict[int, list] = {m: [] for m in range(n)}  # (scene s, a pose) per frame
     frames_of: Counter = Counter()
-    view = View()
     demo.host.forget_modules()
     demo.greeted.clear()
     procs = demo.processes.start_free_running(streams, CAMERAS[camera])
@@ -133,93 +191,73 @@ def track_free_running(demo, camera: str, order: str) -> dict:
     # this machine with the host, so the host yields to them (its socket holds the
     # frames meanwhile; the latency figure then includes that wait).
     os.nice(FREE_RUNNING_HOST_NICE)
-    sequences: dict[int, list] = {m: [] for m in range(n)}
-    start = time.monotonic()
-    received = 0
-    last_sync = last_draw = 0.0
-    timeout = 60 + 4 * args.seconds
-    drained = False
-    cpu = CpuMeter(procs)
     drops_before = demo.host.socket_drops
-    try:
-        while time.monotonic() - start < timeout:
-            cpu.sample()
-            alive = any(p.poll() is None for p in procs.values())
-            demo.processes.check(procs)
-            now = time.monotonic()
-            if now - last_sync > (0.2 if now - start < 1 else 1.0):
-                demo.host.request_time_sync()
-                last_sync = now
-            for mid, fr, t_rx in demo.host.poll(0.02):
-                m = mid - DEVICE_ID_BASE
-                if not 0 <= m < n:
-                    continue
-                rec = logs[m].get(int(fr.exposure_start_ns))
-                if rec is None:
-                    continue  # not this run's source (cannot happen) or the log lags
-                received += 1
-                cpu.on_frame(m, received)
-                sequences[m].append((t_rx * 1e-9, fr.sequence))
-                frames_of[m] += 1
-                t_scene = float(rec["scene_s"])
-                lock = fr.lock
-                locked[m].append((t_scene, bool(lock is not None and lock.locked)))
-                dots = frame_dots(fr, fr.exposure_start_ns * 1e-9)
-                sel = emission_dots(lock, dots.bands)
-                lit_phone = brightest_phone(rec)
-                if sel.emitter is not None and lit_phone is not None:
-                    votes[(m, sel.emitter)][lit_phone] += 1
-                poses = {p.emitter_track: p for p in loops[m].update(dots)}
-                t_pose = time.monotonic_ns()
-                posed[m].append((t_scene, sel.emitter is not None and sel.emitter in poses))
-                # The chosen emission's track (posed or not), and any other track a
-                # collision split gave a pose.
-                for track in dict.fromkeys([sel.emitter, *poses]):
-                    if track is not None and votes[(m, track)]:
-                        phone = votes[(m, track)].most_common(1)[0][0]
-                    elif track == sel.emitter:
-                        phone = lit_phone
-                    else:
-                        continue
-                    if phone is None or phone == m:
-                        continue  # nothing lit: a frame of no pair
-                    est = poses.get(track)
-                    pr = pairs[(m, phone)]
-                    T = truth_T[m][int(rec["step"])].get(phone)
-                    pr.times.append(t_scene)
-                    pr.arrivals.append(t_rx * 1e-9)
-                    pr.host_s.append((t_pose - t_rx) * 1e-9)
-                    if demo.host.synced(mid):
-                        exp_host = demo.host.to_host_ns(mid, fr.exposure_start_ns)
-                        pr.latency_s.append((t_pose - exp_host) * 1e-9)
-                        pr.link_s.append((t_rx - exp_host) * 1e-9)
-                    else:
-                        pr.latency_s.append(math.nan)
-                        pr.link_s.append(math.nan)
-                    ok = est is not None and T is not None
-                    pr.true.append(T[:3, 3] if T is not None else NAN3)
-                    pr.true_R.append(T[:3, :3] if T is not None else NAN33)
-                    pr.est.append(est.T_ir_projector[:3, 3] if ok else NAN3)
-                    pr.est_R.append(est.T_ir_projector[:3, :3] if ok else NAN33)
-                    pr.last_position = est.T_ir_projector[:3, 3] if ok else pr.last_position
-            if now - last_draw > 0.25 or not alive:
-                last_draw = now
-                progress = (now - start) / (args.seconds + 0.5)  # the source's scene time
-                view.draw(live_lines(pairs, received, progress, start), force=not alive)
-            if not alive and not drained:
-                drained = True
-            elif not alive:
-                break
-    finally:
-        for p in procs.values():
-            modules.stop(p)
-    module_ms, host_ms = cpu.per_frame_ms(received)
+    loop = ReceiveLoop(demo, procs, pairs, 60 + 4 * args.seconds)
+
+    def on_frame(m, mid, fr, t_rx) -> bool:
+        rec = logs[m].get(int(fr.exposure_start_ns))
+        if rec is None:
+            return False  # not this run's source (cannot happen) or the log lags
+        frames_of[m] += 1
+        t_scene = float(rec["scene_s"])  # the exposure on the scene's clock
+        lock = fr.lock
+        locked[m].append((t_scene, bool(lock is not None and lock.locked)))
+        apps.feed_until(names, t_scene)
+        dots = frame_dots(fr, t_scene)
+        sel = emission_dots(lock, dots.bands)
+        lit_phone = brightest_phone(rec)
+        if sel.emitter is not None and lit_phone is not None:
+            votes[(m, sel.emitter)][lit_phone] += 1
+        poses = {p.emitter_track: p for p in loops[m].update(dots, apps.pose_at(m, t_scene))}
+        t_pose = time.monotonic_ns()
+        # A pose of a peer: frames the lock spent on its own phone's LiDAR do not count.
+        peer_posed = sel.emitter is not None and sel.emitter in poses and lit_phone != m
+        posed[m].append((t_scene, peer_posed))
+        for track, pose in poses.items():  # the host's own naming, from the streams
+            name = names.name(pose, device_name(m))
+            identity.setdefault((m, track), TrackIdentity(t_scene)).add(t_scene, name)
+            plan = planner.observe(mid, track, name, device_name(m))
+            if plan is not None:
+                demo.host.modules.send_signed(mid, plan)
+                planner.sent(mid, plan)
+                plans_sent[m] += 1
+        exposure = (
+            demo.host.to_host_ns(mid, fr.exposure_start_ns) if demo.host.synced(mid) else None
+        )
+        # The chosen emission's track (posed or not), and any other track a collision
+        # split gave a pose; each against the truth of the phone it is (the truth log).
+        for track in dict.fromkeys([sel.emitter, *poses]):
+            if track is not None and votes[(m, track)]:
+                phone = votes[(m, track)].most_common(1)[0][0]
+            elif track == sel.emitter:
+                phone = lit_phone
+            else:
+                continue
+            if phone is None or phone == m:
+                continue  # nothing lit: a frame of no pair
+            T = truth_T[m][int(rec["step"])].get(phone)
+            est = poses.get(track)
+            pairs[(m, phone)].record(
+                t_scene,
+                t_rx,
+                t_pose,
+                exposure,
+                (T[:3, :3], T[:3, 3]) if T is not None else None,
+                (est.T_ir_projector[:3, :3], est.T_ir_projector[:3, 3]) if est else None,
+            )
+        return True
+
+    def progress(loop, now) -> float:
+        return (now - loop.start) / (args.seconds + 0.5)  # the source's scene time
+
+    loop.run(on_frame, progress)
     per_module = {}
     for m in range(n):
         t_first = locked[m][0][0] if locked[m] else None
         t_lock = first_lock(locked[m])
         after = [ok for t, ok in posed[m] if t_lock is not None and t >= t_lock]
         n_posed = sum(ok for _, ok in posed[m])
+        tracks = sorted(track for mm, track in votes if mm == m)
         per_module[device_name(m)] = {
             "frames": int(frames_of[m]),
             "locked_frames": int(sum(ok for _, ok in locked[m])),
@@ -230,21 +268,23 @@ def track_free_running(demo, camera: str, order: str) -> dict:
             "posed_share_after_lock": sum(after) / len(after) if after else 0.0,
             "timed_frames": int(loops[m].timed_frames),
             "collision_frames": int(loops[m].collision_frames),
-            "no_pose": dict(loops[m].reasons),
+            "capture_plans_sent": int(plans_sent[m]),
+            "capture_plans_applied": plans_applied(demo, module_id(m)),
+            "no_pose": reasons_by_cause(loops[m].reasons),
             "emitter_tracks": {
-                str(track): {device_name(p): c for p, c in cnt.items()}
-                for (mm, track), cnt in sorted(votes.items())
-                if mm == m
+                str(track): {
+                    "truth": {device_name(p): c for p, c in votes[(m, track)].items()},
+                    **identity.get((m, track), TrackIdentity(0.0)).figures(
+                        device_name(votes[(m, track)].most_common(1)[0][0]),
+                        names.identifier.identify(f"{module_hex(module_id(m))}/emitter{track}"),
+                    ),
+                }
+                for track in tracks
             },
         }
     return {
-        "pairs": pairs,
-        "sequences": sequences,
-        "received": received,
-        "total": received,
-        "elapsed": time.monotonic() - start,
-        "module_cpu_ms": module_ms,
-        "host_cpu_ms": host_ms,
+        **loop.result(),
+        "total": loop.received,
         "socket_drops": demo.host.socket_drops - drops_before,
         "free_running": {"modules": per_module, "phones": emitters, "steps": steps},
     }

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .settings import NAN3, NAN33
 
 
 @dataclass
@@ -26,6 +29,36 @@ class PairTrack:
     arrivals: list = field(default_factory=list)  # host monotonic s of each frame
     last_position: np.ndarray | None = None  # (3,) m, the latest posed frame's, module IR frame
     lap: int = 0  # --bench: the pass over the frames being tracked
+
+    def record(
+        self,
+        t_scene: float,
+        t_rx_ns: int,
+        t_pose_ns: int,
+        exposure_host_ns: int | None,
+        true_Rt: tuple | None,
+        est_Rt: tuple | None,
+    ) -> None:
+        """One frame of this pair: scene time (s), host monotonic ns of its arrival and
+        of its pose, its exposure on the host clock (None before the module's clock
+        sync), the true and estimated projector (R (3, 3), t (3,) m, module IR frame;
+        None: none)."""
+        self.times.append(t_scene)
+        self.arrivals.append(t_rx_ns * 1e-9)
+        self.host_s.append((t_pose_ns - t_rx_ns) * 1e-9)
+        if exposure_host_ns is None:
+            self.latency_s.append(math.nan)
+            self.link_s.append(math.nan)
+        else:
+            self.latency_s.append((t_pose_ns - exposure_host_ns) * 1e-9)
+            self.link_s.append((t_rx_ns - exposure_host_ns) * 1e-9)
+        posed = est_Rt is not None and true_Rt is not None
+        self.true.append(true_Rt[1] if true_Rt is not None else NAN3)
+        self.true_R.append(true_Rt[0] if true_Rt is not None else NAN33)
+        self.est.append(est_Rt[1] if posed else NAN3)
+        self.est_R.append(est_Rt[0] if posed else NAN33)
+        if posed:
+            self.last_position = est_Rt[1]
 
     def errors(self, last: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(position error m, angular error rad) of every frame, or of the `last` few;

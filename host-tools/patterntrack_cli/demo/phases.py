@@ -12,17 +12,16 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import secrets
 import shutil
 import time
 from pathlib import Path
 
-from .cpu import CpuMeter
 from .host import Host
 from .pairs import PairTrack, dots_of, lifted_points
 from .processes import ModuleProcesses
+from .receive import ReceiveLoop
 from .scene import CaptureSpec, device_name, module_id, render_all, superframe_captures
 from .settings import (
     BENCH_MODULE_NICE,
@@ -30,12 +29,9 @@ from .settings import (
     DECODE_ALLOWANCE_S,
     DEVICE_ID_BASE,
     MAX_SCHEDULE_SUPERFRAMES,
-    NAN3,
-    NAN33,
     STREAM_START_S,
     SUPERFRAME_HZ,
 )
-from .view import View, live_lines
 
 
 class Demo:
@@ -182,8 +178,6 @@ class Demo:
         import patterntrack as pt
         from patterntrack.capture import Capture, truth_peers
 
-        from .. import modules
-
         n_sf = int(round(self.args.seconds * SUPERFRAME_HZ))
         t_off = 2.0  # scene time after the schedule phase
         caps = {m: [] for m in range(self.n)}
@@ -223,7 +217,6 @@ class Demo:
         }
         rate = {m: SUPERFRAME_HZ * len(schedule.capture_slots(module_id(m))) for m in range(self.n)}
         fps = {m: 0.0 if bench else rate[m] for m in range(self.n)}
-        view = View()
         self.host.forget_modules()
         self.greeted.clear()
         if self.nice:  # after rendering: the host and the modules it starts (inherited)
@@ -246,99 +239,59 @@ class Demo:
             start_together=not bench,
         )
         scene_s = n_sf / SUPERFRAME_HZ  # one pass over the rendered frames
-        # Per module, every frame taken: (host monotonic s of arrival, sequence).
-        sequences: dict[int, list] = {m: [] for m in range(self.n)}
-        start = time.monotonic()
-        received = 0
-        last_sync = 0.0
-        last_draw = 0.0
         # Each module decodes its capture folder before its first frame (about 10 ms of
         # CPU per frame here, all modules sharing the cores): allow for that too.
         decode_s = DECODE_ALLOWANCE_S * total / max(1, os.cpu_count() or 1)
-        timeout = 30 + 3 * self.args.seconds + decode_s
-        drained = False
-        cpu = CpuMeter(procs)
-        try:
-            while time.monotonic() - start < timeout:
-                cpu.sample()
-                alive = any(p.poll() is None for p in procs.values())
-                self.processes.check(procs)
-                now = time.monotonic()
-                if now - last_sync > (0.2 if now - start < 1 else 1.0):
-                    self.host.request_time_sync()
-                    last_sync = now
-                self.greet(schedule, together=0 if bench else self.n)
-                # Bench: the measured window opens when the last module starts streaming.
-                steady_since = (
-                    max(q[0][0] for q in sequences.values())
-                    if bench and all(sequences.values())
-                    else None
-                )
-                if steady_since is not None and now - steady_since >= BENCH_STEADY_S:
-                    break
-                for mid, fr, t_rx in self.host.poll(0.02):
-                    m = mid - DEVICE_ID_BASE
-                    if not 0 <= m < self.n:
-                        continue
-                    # Looping (bench): pass `lap` over the frames, scene time runs on.
-                    lap, seq = divmod(fr.sequence, len(caps[m]))
-                    if lap and not bench:
-                        continue
-                    sequences[m].append((t_rx * 1e-9, fr.sequence))
-                    c = caps[m][seq]
-                    t_scene = c.time_s + lap * scene_s
-                    peer = c.emitters[0]
-                    pr = pairs[(m, peer)]
-                    if lap != pr.lap:  # the scene starts over: a new session, not a jump
-                        pr.tracker.reset()
-                        pr.lap = lap
-                    pts = lifted_points(fr)
-                    est = pr.tracker.update(pts, t_scene) if len(pts) else None
-                    t_pose = time.monotonic_ns()
-                    pr.host_s.append((t_pose - t_rx) * 1e-9)
-                    received += 1
-                    cpu.on_frame(m, received)
-                    tr = truth[m][seq]
-                    pr.times.append(t_scene - t_off)
-                    pr.arrivals.append(t_rx * 1e-9)
-                    if self.host.synced(mid):
-                        exp_host = self.host.to_host_ns(mid, fr.exposure_start_ns)
-                        pr.latency_s.append((t_pose - exp_host) * 1e-9)
-                        pr.link_s.append((t_rx - exp_host) * 1e-9)
-                    else:
-                        pr.latency_s.append(math.nan)
-                        pr.link_s.append(math.nan)
-                    ok = est is not None and est.ok and tr is not None
-                    pr.true.append(tr.t if tr is not None else NAN3)
-                    pr.true_R.append(tr.R if tr is not None else NAN33)
-                    pr.est.append(est.t if ok else NAN3)
-                    pr.est_R.append(est.R if ok else NAN33)
-                    pr.last_position = est.t if ok else pr.last_position
-                if now - last_draw > 0.25 or not alive:
-                    last_draw = now
-                    if not bench:
-                        progress = received / max(total, 1)
-                    elif steady_since is not None:
-                        progress = (now - steady_since) / BENCH_STEADY_S
-                    else:
-                        progress = 0.0
-                    view.draw(live_lines(pairs, received, progress, start), force=not alive)
-                if not alive and not drained:
-                    drained = True  # one more pass to take the last datagrams
-                elif not alive:
-                    break
-        finally:
-            for p in procs.values():
-                modules.stop(p)
-        module_ms, host_ms = cpu.per_frame_ms(received)
+        loop = ReceiveLoop(self, procs, pairs, 30 + 3 * self.args.seconds + decode_s)
+
+        def steady_since() -> float | None:
+            """Bench: the measured window opens when the last module starts streaming."""
+            seqs = loop.sequences.values()
+            return max(q[0][0] for q in seqs) if bench and all(seqs) else None
+
+        def before_poll(loop, now) -> bool:
+            self.greet(schedule, together=0 if bench else self.n)
+            since = steady_since()
+            return since is None or now - since < BENCH_STEADY_S
+
+        def on_frame(m, mid, fr, t_rx) -> bool:
+            # Looping (bench): pass `lap` over the frames, scene time runs on.
+            lap, seq = divmod(fr.sequence, len(caps[m]))
+            if lap and not bench:
+                return False
+            c = caps[m][seq]
+            pr = pairs[(m, c.emitters[0])]
+            if lap != pr.lap:  # the scene starts over: a new session, not a jump
+                pr.tracker.reset()
+                pr.lap = lap
+            pts = lifted_points(fr)
+            est = pr.tracker.update(pts, c.time_s + lap * scene_s) if len(pts) else None
+            t_pose = time.monotonic_ns()
+            tr = truth[m][seq]
+            exposure = (
+                self.host.to_host_ns(mid, fr.exposure_start_ns) if self.host.synced(mid) else None
+            )
+            posed = est is not None and est.ok
+            pr.record(
+                c.time_s + lap * scene_s - t_off,
+                t_rx,
+                t_pose,
+                exposure,
+                (tr.R, tr.t) if tr is not None else None,
+                (est.R, est.t) if posed else None,
+            )
+            return True
+
+        def progress(loop, now) -> float:
+            if not bench:
+                return loop.received / max(total, 1)
+            since = steady_since()
+            return 0.0 if since is None else (now - since) / BENCH_STEADY_S
+
+        loop.run(on_frame, progress, before_poll)
         return {
-            "pairs": pairs,
-            "sequences": sequences,
-            "received": received,
+            **loop.result(),
             "total": total,
-            "elapsed": time.monotonic() - start,
             "rate": rate,
-            "module_cpu_ms": module_ms,
-            "host_cpu_ms": host_ms,
             "socket_drops": self.host.socket_drops - drops_before,
         }

@@ -34,6 +34,7 @@ def free_running_model(result: dict, camera: str, order: str) -> dict:
     "emitter_timing"): per phone its period, clock offset and drift against the module
     clocks, the phase timing hypothesis, and the module camera's timing model."""
     from . import emission_scene as es
+    from . import phone_apps
 
     phones = result["free_running"]["phones"]
     return {
@@ -57,9 +58,15 @@ def free_running_model(result: dict, camera: str, order: str) -> dict:
             "exposure_us": es.EXPOSURE_US,
             "frame_us": es.FRAME_US,
             "scene_step_hz": es.STEP_HZ,
-            # The host cannot yet tell which phone an emitter track is (blink / identity
-            # work): the summary maps tracks to phones by the simulator's truth.
-            "peer_identity": "simulator truth",
+            # The host names emitter tracks from the phones' own AR streams (phone_apps:
+            # simulated, with their AR worlds, drift and jitter); the truth only grades.
+            "peer_identity": "motion consistency with each phone's AR stream",
+            "phone_stream": {
+                "rate_hz": es.STEP_HZ,
+                "jitter_mm": 1e3 * phone_apps.JITTER_M,
+                "jitter_deg": math.degrees(phone_apps.JITTER_RAD),
+                "drift_mm_per_s": 1e3 * phone_apps.DRIFT_M_PER_S,
+            },
         },
     }
 
@@ -74,7 +81,7 @@ def describe_emitters(model: dict) -> str:
             f"  emitters: free-running at {t['cycle_hz']:g} Hz on the phones' own clocks "
             f"({ppm} ppm), {t['phase_timing']}, {t['pulse_us']:g} us pulses; camera "
             f"{t['camera']}, {t['exposure_us']:g} us exposures steered by the module's "
-            "passive lock; peers told apart by the simulator's truth"
+            "passive lock; peers named by matching each phone's own AR motion"
         )
     return (
         f"  emitters: {model['emitters']} (each phone fires a {t['pulse_ms']:g} ms pulse in "
