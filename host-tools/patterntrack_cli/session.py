@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -282,6 +283,10 @@ class PoseLoop:
 
 OWN_EMITTER_TOL_M = 0.05  # a track posed this close to the module's own LiDAR is it
 OWN_EMITTER_TOL_RAD = math.radians(10.0)  # ... and turned at most this far from it
+# Poses of a track judged for that, newest first; it is the own LiDAR while all of
+# them sit there (one frame holding both patterns may pose the own one on a peer's
+# track, a whole run of them does not).
+OWN_EMITTER_POSES = 4
 
 
 def is_own_emitter(T_ir_projector: np.ndarray, T_ir_own_projector: np.ndarray) -> bool:
@@ -307,8 +312,9 @@ class PhoneNames:
     history over, keeping its name: the poses before it turned another way.
 
     `own_emitters` (module hex -> T_ir_projector of its own phone's LiDAR, 4x4) names a
-    module's own phone from one pose: a track posed where that LiDAR sits
-    (`is_own_emitter`) is the observer, without waiting for motion."""
+    module's own phone from a few poses: a track whose last OWN_EMITTER_POSES poses
+    sit where that LiDAR does (`is_own_emitter`) is the observer, without waiting
+    for motion; once they stop sitting there it is judged by motion again."""
 
     def __init__(self, every_s: float = 0.5, own_emitters: dict | None = None) -> None:
         from patterntrack.peer_identity import PeerIdentifier
@@ -316,6 +322,7 @@ class PhoneNames:
         self.identifier = PeerIdentifier()
         self.every_s = every_s
         self.own_emitters = dict(own_emitters or {})
+        self._at_own: dict[str, deque] = {}  # track -> its last poses: at the own LiDAR?
         self._judged: dict[str, tuple[float, str | None]] = {}
         self._lock = threading.Lock()  # phone poses arrive on the stream's thread
 
@@ -327,15 +334,15 @@ class PhoneNames:
         """The phone `pose`'s emitter track is (also set as `pose.phone`), or None while
         it cannot tell; `observer`: the name of the phone whose module saw it."""
         own = self.own_emitters.get(pose.module)
-        if (
-            observer is not None
-            and own is not None
-            and pose.emitter_track is not None
-            and is_own_emitter(pose.T_ir_projector, own)
-        ):
-            self._judged[pose.peer] = (pose.t, observer)
-            pose.phone = observer
-            return observer
+        if observer is not None and own is not None and pose.emitter_track is not None:
+            at_own = self._at_own.setdefault(pose.peer, deque(maxlen=OWN_EMITTER_POSES))
+            at_own.append(is_own_emitter(pose.T_ir_projector, own))
+            if len(at_own) == at_own.maxlen and all(at_own):
+                self._judged[pose.peer] = (pose.t, observer)
+                pose.phone = observer
+                return observer
+            if self._judged.get(pose.peer, (0.0, None))[1] == observer and not any(at_own):
+                self._judged.pop(pose.peer)  # it left the own LiDAR: motion decides
         if pose.frame != "phone_world" or pose.emitter_track is None:
             return None  # only world poses of emitter tracks can be compared
         with self._lock:

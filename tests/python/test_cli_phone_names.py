@@ -59,36 +59,43 @@ def test_poses_outside_the_world_frame_or_slots_are_not_named():
     assert names.name(slot) is None
 
 
-def test_the_modules_own_lidar_is_named_from_one_pose_and_nothing_else_is():
+def test_the_modules_own_lidar_is_named_from_a_few_poses_and_nothing_else_is():
     from patterntrack.rigid_motion import exp_rotation
-    from patterntrack_cli.session import is_own_emitter
+    from patterntrack_cli.session import OWN_EMITTER_POSES, is_own_emitter
 
     own = np.eye(4)
     own[:3, 3] = [0.021, 0.012, 0.004]  # the clip-on beside the phone's LiDAR, IR frame
     names = PhoneNames(own_emitters={"m1": own})
 
-    def pose(T_ir_projector: np.ndarray, module: str = "m1") -> PeerPose:
-        p = _pose("m1/emitter3", 0.0, np.eye(4), frame="module_ir")
-        p.module, p.T_ir_projector = module, T_ir_projector
+    def pose(T_ir_projector: np.ndarray, track: int = 3, module: str = "m1") -> PeerPose:
+        p = _pose(f"{module}/emitter{track}", 0.0, np.eye(4), frame="module_ir")
+        p.module, p.T_ir_projector, p.emitter_track = module, T_ir_projector, track
         return p
 
     near = own.copy()
     near[:3, 3] += [0.01, -0.005, 0.008]  # the estimate's error at a few cm baseline
     near[:3, :3] = exp_rotation(np.radians([2.0, -1.0, 1.0]))
-    assert is_own_emitter(near, own)
-    assert names.name(pose(near), observer="alice") == "alice"
-    # A peer across the table, a pose turned past the tolerance, another module's
-    # track, or no observer named: not the module's own LiDAR.
     peer = np.eye(4)
-    peer[:3, 3] = [0.3, -0.1, 1.1]
+    peer[:3, 3] = [0.3, -0.1, 1.1]  # across the table
     turned = own.copy()
     turned[:3, :3] = exp_rotation(np.radians([0.0, 25.0, 0.0]))
-    broken = np.full((4, 4), np.nan)
+    assert is_own_emitter(near, own)
     assert not is_own_emitter(peer, own) and not is_own_emitter(turned, own)
-    assert not is_own_emitter(broken, own)
-    assert names.name(pose(peer), observer="alice") is None
-    assert names.name(pose(near, module="m2"), observer="alice") is None
-    assert names.name(pose(near)) is None
+    assert not is_own_emitter(np.full((4, 4), np.nan), own)
+    # A run of poses at the own LiDAR names the observer; fewer do not.
+    got = [names.name(pose(near), observer="alice") for _ in range(OWN_EMITTER_POSES)]
+    assert got == [None] * (OWN_EMITTER_POSES - 1) + ["alice"]
+    # A peer's track with one frame posed on the own pattern (both in one exposure):
+    # never the observer.
+    track = [peer, peer, near, peer, peer, peer]
+    assert all(names.name(pose(T, track=4), observer="alice") is None for T in track)
+    # Once the own track's poses leave the LiDAR, the name goes (motion decides).
+    for _ in range(OWN_EMITTER_POSES):
+        last = names.name(pose(peer), observer="alice")
+    assert last is None
+    # Another module's tracks, or no observer named: not judged as its own LiDAR.
+    assert all(names.name(pose(near, module="m2"), observer="alice") is None for _ in range(5))
+    assert all(names.name(pose(near, track=5)) is None for _ in range(5))
 
 
 class _Twin:

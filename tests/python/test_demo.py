@@ -307,10 +307,10 @@ def test_free_running_phones_are_locked_on_tracked_and_named(tmp_path):
         main = max(m["emitter_tracks"].values(), key=lambda tr: sum(tr["truth"].values()))
         votes = main["truth"]
         assert votes.get(peer, 0) >= 0.95 * sum(votes.values()), (name, m["emitter_tracks"])
-        # Its own phone's LiDAR is named from one pose and left out by a capture plan.
+        # Its own phone's LiDAR is named from its first poses, left out by a capture plan.
         tracks = m["emitter_tracks"].values()
         own = [tr for tr in tracks if max(tr["truth"], key=tr["truth"].get) == name]
-        assert all(tr["named"] == name and tr["named_after_s"] == 0 for tr in own), own
+        assert all(tr["named"] == name and tr["named_after_s"] < 0.5 for tr in own), own
         assert m["capture_plans_applied"] >= (1 if own else 0), (name, m)
         # No track is ever given a wrong name.
         assert all(tr["named_wrong"] == 0 for tr in m["emitter_tracks"].values()), m
