@@ -225,7 +225,10 @@ def track_free_running(demo, camera: str, order: str) -> dict:
             demo.host.to_host_ns(mid, fr.exposure_start_ns) if demo.host.synced(mid) else None
         )
         # The chosen emission's track (posed or not), and any other track a collision
-        # split gave a pose; each against the truth of the phone it is (the truth log).
+        # split gave a pose; each against the truth of the phone it is (the truth log),
+        # once per phone: two tracks of one phone (a track the lock started over) count
+        # as one frame of that pair, the chosen emission's first.
+        graded: set[int] = set()
         for track in dict.fromkeys([sel.emitter, *poses]):
             if track is not None and votes[(m, track)]:
                 phone = votes[(m, track)].most_common(1)[0][0]
@@ -233,8 +236,9 @@ def track_free_running(demo, camera: str, order: str) -> dict:
                 phone = lit_phone
             else:
                 continue
-            if phone is None or phone == m:
-                continue  # nothing lit: a frame of no pair
+            if phone is None or phone == m or phone in graded:
+                continue  # nothing lit, its own phone, or this pair's frame is graded
+            graded.add(phone)
             T = truth_T[m][int(rec["step"])].get(phone)
             est = poses.get(track)
             pairs[(m, phone)].record(
