@@ -282,7 +282,6 @@ class PoseLoop:
 
 
 OWN_EMITTER_TOL_M = 0.05  # a track posed this close to the module's own LiDAR is it
-OWN_EMITTER_TOL_RAD = math.radians(10.0)  # ... and turned at most this far from it
 # Poses of a track judged for that, newest first; it is the own LiDAR while all of
 # them sit there (one frame holding both patterns may pose the own one on a peer's
 # track, a whole run of them does not).
@@ -292,14 +291,11 @@ OWN_EMITTER_POSES = 4
 def is_own_emitter(T_ir_projector: np.ndarray, T_ir_own_projector: np.ndarray) -> bool:
     """Whether a pose of an emitter track (4x4, module IR camera frame) is the module's
     own phone's LiDAR: that sits a few cm from the camera, rigidly (the pairing's
-    T_phone_ir and the phone's T_device_projector), where no peer's can be."""
-    d = np.linalg.inv(T_ir_own_projector) @ T_ir_projector
-    if not np.isfinite(d).all():
-        return False
-    cos = np.clip((np.trace(d[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
-    return float(np.linalg.norm(d[:3, 3])) < OWN_EMITTER_TOL_M and (
-        math.acos(cos) < OWN_EMITTER_TOL_RAD
-    )
+    T_phone_ir and the phone's T_device_projector), where no peer's can be. Only the
+    position is judged: a track on the own pattern's roll twin or another phase is
+    turned, not moved."""
+    d = np.asarray(T_ir_projector, dtype=np.float64)[:3, 3] - T_ir_own_projector[:3, 3]
+    return bool(np.isfinite(d).all() and np.linalg.norm(d) < OWN_EMITTER_TOL_M)
 
 
 class PhoneNames:
@@ -308,8 +304,9 @@ class PhoneNames:
     and let `name` label each world-frame pose; a track is re-judged at most every
     `every_s` seconds. A name is kept through stretches too still to tell apart and
     dropped once no phone moves like the track. A pose that moved its track onto a
-    relabelling (`relabelled`: the roll twin, another phase) starts the track's motion
-    history over, keeping its name: the poses before it turned another way.
+    relabelling (`relabelled`: the roll twin, another phase) re-expresses the track's
+    earlier poses in the new labelling (`PeerIdentifier.relabel_track`): they were of
+    the same body, turned by a fixed body-frame transform.
 
     `own_emitters` (module hex -> T_ir_projector of its own phone's LiDAR, 4x4) names a
     module's own phone from a few poses: a track whose last OWN_EMITTER_POSES poses
@@ -323,6 +320,7 @@ class PhoneNames:
         self.every_s = every_s
         self.own_emitters = dict(own_emitters or {})
         self._at_own: dict[str, deque] = {}  # track -> its last poses: at the own LiDAR?
+        self._last_pose: dict[str, np.ndarray] = {}  # track -> its last world pose, 4x4
         self._judged: dict[str, tuple[float, str | None]] = {}
         self._lock = threading.Lock()  # phone poses arrive on the stream's thread
 
@@ -346,8 +344,12 @@ class PhoneNames:
         if pose.frame != "phone_world" or pose.emitter_track is None:
             return None  # only world poses of emitter tracks can be compared
         with self._lock:
-            if pose.relabelled:  # its earlier poses moved another way: start over
-                self.identifier.forget_track(pose.peer)
+            last = self._last_pose.get(pose.peer)
+            if pose.relabelled and last is not None:
+                # Its earlier poses were of the old labelling: T_new = T_old D, with D
+                # from its previous pose (off by that frame's motion, a few mm).
+                self.identifier.relabel_track(pose.peer, np.linalg.inv(last) @ pose.T)
+            self._last_pose[pose.peer] = pose.T
             self.identifier.add_track(pose.peer, pose.t, pose.T)
         last_t, phone = self._judged.get(pose.peer, (-math.inf, None))
         if pose.t - last_t >= self.every_s:

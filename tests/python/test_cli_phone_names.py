@@ -77,10 +77,11 @@ def test_the_modules_own_lidar_is_named_from_a_few_poses_and_nothing_else_is():
     near[:3, :3] = exp_rotation(np.radians([2.0, -1.0, 1.0]))
     peer = np.eye(4)
     peer[:3, 3] = [0.3, -0.1, 1.1]  # across the table
-    turned = own.copy()
-    turned[:3, :3] = exp_rotation(np.radians([0.0, 25.0, 0.0]))
-    assert is_own_emitter(near, own)
-    assert not is_own_emitter(peer, own) and not is_own_emitter(turned, own)
+    twin = own @ np.diag([-1.0, -1.0, 1.0, 1.0])  # the own pattern's roll twin
+    beside = own.copy()
+    beside[:3, 3] += [0.06, 0.0, 0.0]
+    assert is_own_emitter(near, own) and is_own_emitter(twin, own)
+    assert not is_own_emitter(peer, own) and not is_own_emitter(beside, own)
     assert not is_own_emitter(np.full((4, 4), np.nan), own)
     # A run of poses at the own LiDAR names the observer; fewer do not.
     got = [names.name(pose(near), observer="alice") for _ in range(OWN_EMITTER_POSES)]
@@ -110,7 +111,7 @@ class _Twin:
         return self.body.at(t) @ self.flip
 
 
-def test_a_track_that_leaves_the_roll_twin_is_named_from_its_poses_after():
+def test_a_track_that_leaves_the_roll_twin_keeps_its_history_relabelled():
     def run(mark_relabelling: bool):
         a, b = HandHeld(25), HandHeld(26)
         names = PhoneNames()
@@ -123,9 +124,9 @@ def test_a_track_that_leaves_the_roll_twin_is_named_from_its_poses_after():
         switch = _pose("m1/emitter1", 3.0, offset @ a.at(3.0))
         switch.relabelled = mark_relabelling
         names.name(switch)
-        return _run(names, phones, {"m1/emitter1": a}, 3 + 1 / 30, 4)["m1/emitter1"]
+        return _run(names, phones, {"m1/emitter1": a}, 3 + 1 / 30, 1)["m1/emitter1"]
 
-    # Within 4 s of the switch its own motion names it; with the twin's poses still in
-    # the history (no relabelling mark), the same poses do not.
+    # Its twin-labelled history, re-expressed in the new labelling, names it within a
+    # second of the switch; taken as it was (no relabelling mark), the same poses do not.
     assert run(mark_relabelling=True) == "alice"
     assert run(mark_relabelling=False) is None

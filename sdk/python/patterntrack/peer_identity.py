@@ -129,6 +129,15 @@ class PeerIdentifier:
     def forget_track(self, track: object) -> None:
         self._tracks.pop(track, None)
 
+    def relabel_track(self, track: object, D: np.ndarray) -> None:
+        """The track's poses are of another labelling of the same body (the roll twin,
+        another phase: T_new = T_old D, D fixed in the body frame, 4x4): re-express its
+        history in the new one, so its motions compare with the phones' again."""
+        history = self._tracks.get(track)
+        if history is None or not _valid_pose(D):
+            return
+        history.T = deque(T @ D for T in history.T)
+
     def _add(self, table: dict, key: object, t: float, T: np.ndarray) -> None:
         if not math.isfinite(t) or not _valid_pose(T):
             self.rejected += 1
