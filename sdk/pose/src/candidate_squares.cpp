@@ -159,6 +159,23 @@ bool dense_ring(const Eigen::Matrix3Xd& P, int i, const CandidateSquareOptions& 
   return true;
 }
 
+// Two candidate lists in turn (first, second, first, ...), without duplicates, at most
+// `cap`.
+std::vector<std::array<int, 4>> alternate(const std::vector<std::array<int, 4>>& first,
+                                          const std::vector<std::array<int, 4>>& second,
+                                          std::size_t cap) {
+  std::vector<std::array<int, 4>> out;
+  std::set<std::array<int, 4>> seen;
+  for (std::size_t i = 0; i < std::max(first.size(), second.size()); ++i)
+    for (const auto* list : {&first, &second}) {
+      if (i >= list->size() || out.size() >= cap) continue;
+      std::array<int, 4> key = (*list)[i];
+      std::sort(key.begin(), key.end());
+      if (seen.insert(key).second) out.push_back((*list)[i]);
+    }
+  return out;
+}
+
 }  // namespace
 
 std::vector<std::array<int, 4>> dense_lattice_squares(const Eigen::Matrix3Xd& P,
@@ -230,24 +247,112 @@ std::vector<std::array<int, 4>> dense_lattice_squares(const Eigen::Matrix3Xd& P,
   return out;
 }
 
+std::vector<std::array<int, 4>> sheared_squares(const Eigen::Matrix3Xd& P,
+                                                const CandidateSquareOptions& opt) {
+  std::vector<std::array<int, 4>> out;
+  const int n = static_cast<int>(P.cols());
+  if (n < 4 || !(opt.max_stretch > 0.0)) return out;
+  const int k = std::min(opt.sheared_neighbours, n - 1);
+  const Eigen::Vector3d centroid = P.rowwise().mean();
+  std::vector<std::pair<double, int>> order(n);
+  for (int i = 0; i < n; ++i) order[i] = {(P.col(i) - centroid).squaredNorm(), i};
+  std::sort(order.begin(), order.end());
+  std::set<std::array<int, 4>> seen;
+  std::vector<std::pair<double, int>> near(n);  // the other dots by distance from dot i
+  struct Cell {
+    double stretch;
+    std::array<int, 4> quad;
+    Eigen::Vector3d u, v;  // its sides from the dot, metres
+  };
+  std::vector<Cell> cells, kept;
+  for (const auto& [dist2, i] : order) {
+    (void)dist2;
+    if (out.size() >= opt.max_candidates) break;
+    const Eigen::Vector3d pi = P.col(i);
+    int m = 0;
+    for (int j = 0; j < n; ++j)
+      if (j != i) near[m++] = {(P.col(j) - pi).squaredNorm(), j};
+    std::sort(near.begin(), near.begin() + m);
+    cells.clear();
+    for (int x = 0; x < k; ++x)
+      for (int y = x + 1; y < k; ++y) {
+        const int j = near[x].second, l = near[y].second;
+        const Eigen::Vector3d u = P.col(j) - pi, v = P.col(l) - pi;
+        // Stretch: the ratio of the singular values of [u v], from its Gram matrix.
+        const double uu = u.squaredNorm(), vv = v.squaredNorm(), uv = u.dot(v);
+        const double half_trace = 0.5 * (uu + vv), det = uu * vv - uv * uv;
+        const double spread = std::sqrt(std::max(0.0, half_trace * half_trace - det));
+        const double lo = half_trace - spread, hi = half_trace + spread;
+        if (!(lo > 0.0) || hi > opt.max_stretch * opt.max_stretch * lo) continue;
+        // The fourth corner: the dot nearest to the parallelogram's.
+        const Eigen::Vector3d pred = pi + u + v;
+        const double side = std::sqrt(std::min(uu, vv));
+        const double reach2 = 1.4 * std::pow(std::sqrt(uu) + std::sqrt(vv), 2);  // the cell
+        int c = -1;
+        double best = std::pow(opt.fourth_tolerance * side, 2);
+        for (int e = 0; e < m && near[e].first <= reach2; ++e) {
+          const double d = (P.col(near[e].second) - pred).squaredNorm();
+          if (d < best && near[e].second != j && near[e].second != l) {
+            best = d;
+            c = near[e].second;
+          }
+        }
+        if (c < 0) continue;
+        // A cell of the lattice holds no other dot, inside or on its sides (a cell of two
+        // or more would; a dot off the surface does not count).
+        const Eigen::Vector3d normal = u.cross(v).normalized();
+        bool empty = true;
+        for (int e = 0; e < m && empty && near[e].first <= reach2; ++e) {
+          const int q = near[e].second;
+          if (q == j || q == l || q == c) continue;
+          const Eigen::Vector3d w = P.col(q) - pi;
+          if (std::abs(normal.dot(w)) > 0.5 * side) continue;
+          const double wu = w.dot(u), wv = w.dot(v);
+          const double alpha = (vv * wu - uv * wv) / det, beta = (uu * wv - uv * wu) / det;
+          const double margin = 0.15;
+          empty =
+              !(alpha > -margin && alpha < 1.0 + margin && beta > -margin && beta < 1.0 + margin);
+        }
+        if (!empty) continue;
+        std::array<int, 4> quad{i, j, c, l};
+        if (u.cross(v).dot(pi) < 0.0) quad = {i, l, c, j};
+        cells.push_back({std::sqrt(hi / lo), quad, u, v});
+      }
+    std::stable_sort(cells.begin(), cells.end(),
+                     [](const Cell& a, const Cell& b) { return a.stretch < b.stretch; });
+    // One placement per basis: the cells on the dot's other sides (u or v reversed) give
+    // the same pose but for a lattice shift, which the search's relabelling reaches.
+    kept.clear();
+    for (const Cell& c : cells) {
+      const double tol2 = 0.1 * std::min(c.u.squaredNorm(), c.v.squaredNorm());
+      auto same = [&](const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+        return (a - b).squaredNorm() < tol2 || (a + b).squaredNorm() < tol2;
+      };
+      bool placed = false;
+      for (const Cell& o : kept)
+        placed = placed || (same(c.u, o.u) && same(c.v, o.v)) || (same(c.u, o.v) && same(c.v, o.u));
+      if (placed) continue;
+      kept.push_back(c);
+      std::array<int, 4> key = c.quad;
+      std::sort(key.begin(), key.end());
+      if (out.size() < opt.max_candidates && seen.insert(key).second) out.push_back(c.quad);
+    }
+  }
+  return out;
+}
+
 std::vector<std::array<int, 4>> candidate_squares(const Eigen::Matrix3Xd& P,
                                                   const CandidateSquareOptions& opt) {
   const std::vector<std::array<int, 4>> plain = find_squares(P, opt, opt.neighbours, 0.25);
-  if (!opt.mixed_phases) return plain;
   // One of each in turn: a frame of one phase is served by the first list, a mix by
   // the second, and neither kind of frame waits long for its own kind of square.
-  const std::vector<std::array<int, 4>> mixed =
-      find_squares(P, opt, opt.mixed_neighbours, opt.mixed_centre_tolerance);
-  std::vector<std::array<int, 4>> out;
-  std::set<std::array<int, 4>> seen;
-  for (std::size_t i = 0; i < std::max(plain.size(), mixed.size()); ++i)
-    for (const auto* list : {&plain, &mixed}) {
-      if (i >= list->size() || out.size() >= opt.max_candidates) continue;
-      std::array<int, 4> key = (*list)[i];
-      std::sort(key.begin(), key.end());
-      if (seen.insert(key).second) out.push_back((*list)[i]);
-    }
-  return out;
+  if (opt.mixed_phases)
+    return alternate(plain, find_squares(P, opt, opt.mixed_neighbours, opt.mixed_centre_tolerance),
+                     opt.max_candidates);
+  if (opt.missing_corner || !(opt.max_stretch > 0.0)) return plain;
+  // Likewise a frame lit head-on by the first list, one lit at a grazing angle by the
+  // stretched lattice's cells.
+  return alternate(plain, sheared_squares(P, opt), opt.max_candidates);
 }
 
 }  // namespace pt::pose

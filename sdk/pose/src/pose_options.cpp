@@ -163,6 +163,8 @@ const std::vector<OptionField>& option_fields() {
        [](PoseOptions& o) -> OptionRef { return &o.estimator.squares.dense_share; }},
       {"squares_max_candidates", "", 1, 1000000.0, false, "candidate squares found at most",
        [](PoseOptions& o) -> OptionRef { return &o.estimator.squares.max_candidates; }},
+      {"squares_max_stretch", "", 0, 100, false, "candidate squares: also the stretched lattice's cells up to this stretch (0: none)",
+       [](PoseOptions& o) -> OptionRef { return &o.estimator.squares.max_stretch; }},
       {"surface_enabled", "", 0, 1, false, "move points onto their local surface first",
        [](PoseOptions& o) -> OptionRef { return &o.estimator.surface.enabled; }},
       {"surface_neighbours", "", 3, 64, false, "local surface: nearest neighbours fitted per point",

@@ -1,7 +1,9 @@
-// Candidate squares on a flat lattice of dots: complete unit squares, and with
-// missing_corner the corners of three dots whose fourth dot is missing.
+// Candidate squares on a flat lattice of dots: complete unit squares, with
+// missing_corner the corners of three dots whose fourth dot is missing, and the cells
+// of a sheared lattice.
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cstdlib>
 #include <vector>
@@ -47,7 +49,54 @@ Eigen::Matrix3Xd interleaved(const std::vector<int>& phases, std::vector<int>& r
   return P;
 }
 
+// A 7 x 7 lattice on a plane 1 m away whose unit cell is sheared to 40 deg (sides 3 cm
+// along x and 3.9 cm at 40 deg to it, as a pattern lit at a grazing angle lands); the
+// dot of cell (i, j) is column i + 7 j.
+Eigen::Matrix3Xd sheared_lattice() {
+  Eigen::Matrix3Xd P(3, 49);
+  for (int j = 0; j < 7; ++j)
+    for (int i = 0; i < 7; ++i)
+      P.col(i + 7 * j) = Eigen::Vector3d(0.03 * (i + j) - 0.18, 0.025 * j - 0.075, 1.0);
+  return P;
+}
+
+// True when q is a unit cell of sheared_lattice(): corners (i, j), (i + 1, j),
+// (i + 1, j + 1), (i, j + 1) in some order.
+bool sheared_cell(const std::array<int, 4>& q) {
+  std::array<int, 4> key = q;
+  std::sort(key.begin(), key.end());
+  const int i = key[0] % 7;
+  if (i == 6 || key[0] / 7 == 6) return false;
+  std::array<int, 4> cell{key[0], key[0] + 1, key[0] + 7, key[0] + 8};
+  return key == cell;
+}
+
 }  // namespace
+
+TEST(CandidateSquares, ShearedLatticesGiveTheirCells) {
+  const Eigen::Matrix3Xd P = sheared_lattice();
+  // The plain tests (corners 55-125 deg) refuse the 40 deg cells.
+  CandidateSquareOptions plain;
+  plain.max_stretch = 0.0;
+  for (const auto& q : candidate_squares(P, plain)) EXPECT_FALSE(sheared_cell(q));
+  // The stretched lattice's cells hold them, the centre dot's among the first few, and
+  // the default candidates take them in turn with the plain ones.
+  const auto sheared = pt::pose::sheared_squares(P);
+  ASSERT_FALSE(sheared.empty());
+  int first = -1;
+  for (std::size_t k = 0; k < sheared.size() && first < 0; ++k)
+    if (sheared_cell(sheared[k])) first = static_cast<int>(k);
+  ASSERT_GE(first, 0);
+  EXPECT_LT(first, 6);
+  int in_default = 0;
+  for (const auto& q : candidate_squares(P)) in_default += sheared_cell(q);
+  EXPECT_GE(in_default, 1);
+  // Wound like the plain candidates: cross(c1 - c0, c3 - c0) points away from the viewer.
+  for (const auto& q : sheared) {
+    const Eigen::Vector3d n = (P.col(q[1]) - P.col(q[0])).cross(P.col(q[3]) - P.col(q[0]));
+    EXPECT_GT(n.dot(P.col(q[0])), 0.0);
+  }
+}
 
 TEST(CandidateSquares, DenseFramesGiveSquaresOfOnePhase) {
   std::vector<int> row, half;

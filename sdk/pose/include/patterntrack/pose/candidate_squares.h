@@ -17,6 +17,8 @@
 // missing (a hole: a dim dot dropped out, or the edge of the patch): the quad
 // holds -1 in place of the fourth corner (index 2, opposite the first), which a
 // caller completes as the parallelogram of the other three (corner_point()).
+// With max_stretch > 0 (and neither missing_corner nor mixed_phases), the plain
+// candidates alternate with the cells of a stretched lattice (sheared_squares below).
 #pragma once
 
 #include <Eigen/Core>
@@ -38,6 +40,10 @@ struct CandidateSquareOptions {
   double mixed_centre_tolerance = 0.18;  // ... rejecting a dot this near the centre
   std::size_t max_candidates = 64;
   bool missing_corner = false;  // only squares with their fourth corner missing (above)
+  // Cells of the local lattice (sheared_squares) whose sides are stretched against each
+  // other by at most this factor are candidates too (0: none).
+  double max_stretch = 4.0;
+  int sheared_neighbours = 16;  // ... whose sides go to this many nearest neighbours
   // Dense frames (dense_lattice_squares below): a dot's six nearest neighbours form the
   // whole lattice's ring when the longest is at most dense_ring_ratio times the
   // shortest and opposite and adjacent vectors close within dense_ring_tolerance of
@@ -70,6 +76,22 @@ inline Eigen::Vector3d corner_point(const Eigen::Matrix3Xd& points, const std::a
 // mix of two has no such ring.
 std::vector<std::array<int, 4>> dense_lattice_squares(const Eigen::Matrix3Xd& points,
                                                       const CandidateSquareOptions& opt = {});
+
+// Cells of a stretched lattice: a pattern lit at a grazing angle lands on the surface
+// stretched by up to 1 / cos(incidence) along one direction, which turns its unit
+// squares into long, sheared parallelograms; the nearest neighbours and the square
+// tests of candidate_squares() then find only the cells of the lattice's shortest
+// basis, which are not images of the model's square. Any basis of a (locally affine)
+// lattice spans a cell that holds no other dot, and the image of the square is one of
+// them: a dot, two of its sheared_neighbours nearest neighbours, and the dot nearest
+// the parallelogram's fourth corner (within fourth_tolerance of the shorter side),
+// kept when no other dot near the surface lies inside or on the sides and its sides
+// are stretched against each other (the ratio of the singular values of the two side
+// vectors) by at most max_stretch. Per dot, from the cloud's centre outwards, its
+// cells from the least stretched. Wound like candidate_squares(), no duplicates, at
+// most max_candidates.
+std::vector<std::array<int, 4>> sheared_squares(const Eigen::Matrix3Xd& points,
+                                                const CandidateSquareOptions& opt = {});
 
 // points: 3 x N. Returns corner index quadruples.
 std::vector<std::array<int, 4>> candidate_squares(const Eigen::Matrix3Xd& points,

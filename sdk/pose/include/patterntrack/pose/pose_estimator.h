@@ -93,9 +93,11 @@ struct SearchEffort {
 };
 
 // Candidate-square tests for steep views and lattices with holes: sides up to 3:1,
-// corners 35-145 deg, opposite sides up to 2.2:1, up to 96 candidates.
+// corners 35-145 deg, opposite sides up to 2.2:1, up to 96 candidates (the stretched
+// lattice's cells are the other passes' already).
 inline CandidateSquareOptions wide_square_options() {
   CandidateSquareOptions o;
+  o.max_stretch = 0.0;
   o.max_side_ratio = 3.0;
   o.min_angle_deg = 35.0;
   o.max_angle_deg = 145.0;
