@@ -692,9 +692,10 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
       // bench.)
       if (dense && q.inliers >= opt_.good_fraction * nq && q.cost > opt_.settled_cost)
         take_best_phase_labelling(Pq, q);
-      // In the whole lattice (dots ~0.6 pitch apart) a wrong pose still lands most dots
-      // near some dot: there only a low cost shows a good fit.
-      if (!search_index_ || q.cost <= opt_.settled_cost)
+      // A wrong pose can land most dots near some model dot: any pose in the whole
+      // lattice (dots ~0.6 pitch apart), the pose of a sheared cell that is not the
+      // square's in a pattern lit at a grazing angle. Only a low cost shows a good fit.
+      if (q.cost <= opt_.settled_cost)
         best_refined_inliers = std::max(best_refined_inliers, q.inliers);
       add_distinct(refined, std::move(q));
     }
