@@ -227,8 +227,8 @@ void bind_pose(py::module_& m) {
                     "whitened cost summed over the dots (sigma^2); 1 a tie, 0 no runner-up. An "
                     "estimate with ambiguity >= max_ambiguity (default 0.5) is not ok and has "
                     "ambiguous = True. Calibrated for a model of one phase on the independent "
-                    "bench (docs/robustness.md): of ok estimates (ambiguity < 0.5), 1.5 % wrong "
-                    "(off by more than 10 cm or 5 deg) on the tuning seeds and 0.63 % on the "
+                    "bench (docs/robustness.md): of ok estimates (ambiguity < 0.5), 1.4 % wrong "
+                    "(off by more than 10 cm or 5 deg) on the tuning seeds and 1.48 % on the "
                     "reporting seed; the target of 0.5 % is not met yet. A model of several "
                     "phases reports it without refusing (lattice_max_ambiguity).")
       .def_readonly("ambiguous", &PoseEstimate::ambiguous,

@@ -7,7 +7,8 @@
 // Method: each point moved along its viewing ray onto its local surface where
 // its neighbours fit a plane (local_surface.h) -> candidate squares among the
 // dots (nearest first from the cloud's
-// centre) -> for each pattern square and all four corner orderings, P4P
+// centre; in turn with the cells of a lattice stretched by a grazing light) -> for
+// each pattern square and all four corner orderings, P4P
 // (Lambda Twist P3P on three corners, the fourth picks the solution) -> coarse
 // score over all dots with early exit -> the best distinct hypotheses refined
 // over all dots (LM on ray angles, Huber) -> a relabelling sweep around the
@@ -50,8 +51,8 @@
 // matched dot (about 2 for the truth; a wrong pose that lands half the dots within
 // the match radius by chance costs 8-14).
 // Measured meaning (independent robustness bench, one-phase model, simulated;
-// docs/robustness.md): of ok estimates (so ambiguity < 0.5), 7 of 457 wrong (1.5 %,
-// off by more than 10 cm or 5 deg) on tuning seeds 0-1 and 2 of 315 (0.63 %) on
+// docs/robustness.md): of ok estimates (so ambiguity < 0.5), 7 of 501 wrong (1.4 %,
+// off by more than 10 cm or 5 deg) on tuning seeds 0 and 2 and 5 of 338 (1.48 %) on
 // reporting seed 1000; the contract's 0.5 % is not met yet. What is left wrong is
 // mostly not a tie with the runner-up (a miss, or data favouring the roll twin).
 #pragma once
