@@ -114,7 +114,8 @@ LocalSurfaceResult fit_local_surface(const Eigen::Matrix3Xd& P, const LocalSurfa
   const double radius = opt.radius_spacings * nn[nn.size() / 2];
 
   std::vector<std::pair<double, int>> cand;
-  std::vector<int> use;
+  std::vector<int> use, kept;
+  Eigen::LDLT<Eigen::Matrix3d> ldlt;
   for (int i = 0; i < n; ++i) {
     if (!valid[i]) continue;
     cand.clear();
@@ -137,12 +138,12 @@ LocalSurfaceResult fit_local_surface(const Eigen::Matrix3Xd& P, const LocalSurfa
         A.noalias() += w * u[j] * u[j].transpose();
         b += w * inv_r[j] * u[j];
       }
-      const Eigen::LDLT<Eigen::Matrix3d> ldlt(A);
+      ldlt.compute(A);
       if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 0.0)) break;
       a = ldlt.solve(b);
       fitted = a.allFinite();
       if (!fitted || pass == 1) break;
-      std::vector<int> kept;
+      kept.clear();
       for (const int j : use)
         if (std::abs(inv_r[j] - a.dot(u[j])) <= opt.reject_sigmas * sigma[j]) kept.push_back(j);
       if (static_cast<int>(kept.size()) < opt.min_neighbours) {
@@ -159,7 +160,7 @@ LocalSurfaceResult fit_local_surface(const Eigen::Matrix3Xd& P, const LocalSurfa
     // The plane's prediction of this point's 1/r and its variance u^T A^-1 u, combined
     // with the point's own measurement by inverse variance.
     const double pred = a.dot(u[i]);
-    const double var_pred = u[i].dot(A.ldlt().solve(u[i]));
+    const double var_pred = u[i].dot(ldlt.solve(u[i]));  // ldlt holds the last fit's A
     const double var_self = sigma[i] * sigma[i];
     if (!(pred > 0.0) || !(var_pred > 0.0) ||
         std::abs(inv_r[i] - pred) > opt.reject_sigmas * std::sqrt(var_self + var_pred))
