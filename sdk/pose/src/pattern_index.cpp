@@ -155,7 +155,10 @@ void PatternIndex::find_phase_shifts(const PatternModel& model) {
       bool known = false;  // rows of one parity shift like the other (a even): one entry
       for (const PhaseShift& p : phase_shifts_)
         known = known || (p.rows == a && rotation_angle_between(p.Q, Q) < 0.1 * pitch_);
-      if (!known) phase_shifts_.push_back({a, Q});
+      if (known) continue;
+      std::vector<int> moved(n);
+      for (std::size_t i = 0; i < n; ++i) moved[i] = rotated_dot(Q, static_cast<int>(i));
+      phase_shifts_.push_back({a, Q, std::move(moved)});
     }
   }
 }

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <ctime>
+#include <functional>
 #include <map>
 #include <numeric>
 #include <stdexcept>
@@ -36,14 +37,26 @@ bool same_pose(const Rigid& a, const Rigid& b, double dpos, double dang) {
   return (ca - cb).norm() < dpos && rotation_angle_between(a.R, b.R) < dang;
 }
 
-// Every k-th column of P, k the smallest stride leaving at most `at_most` (P itself when
-// it has no more).
+// The smallest stride that leaves at most `at_most` of n points (1 when n is no more).
+Eigen::Index stride_for(Eigen::Index n, int at_most) {
+  return n <= at_most ? 1 : (n + at_most - 1) / at_most;
+}
+
+// Every k-th column of P, k = stride_for(P.cols(), at_most) (P itself when it has no more).
 Eigen::Matrix3Xd strided(const Eigen::Matrix3Xd& P, int at_most) {
-  const Eigen::Index n = P.cols();
-  if (n <= at_most) return P;
-  const Eigen::Index stride = (n + at_most - 1) / at_most;
+  const Eigen::Index n = P.cols(), stride = stride_for(n, at_most);
+  if (stride == 1) return P;
   Eigen::Matrix3Xd out(3, (n + stride - 1) / stride);
   for (Eigen::Index i = 0, k = 0; i < n; i += stride, ++k) out.col(k) = P.col(i);
+  return out;
+}
+
+// r with the matches of strided(P, at_most)'s points (P of r.match.size() points).
+RefineResult strided(const RefineResult& r, int at_most) {
+  const Eigen::Index n = static_cast<Eigen::Index>(r.match.size()), stride = stride_for(n, at_most);
+  RefineResult out = r;
+  out.match.clear();
+  for (Eigen::Index i = 0; i < n; i += stride) out.match.push_back(r.match[i]);
   return out;
 }
 
@@ -366,10 +379,10 @@ RefineResult PoseEstimator::lift(const Eigen::Matrix3Xd& P, const RefineResult& 
 }
 
 std::vector<int> PoseEstimator::phase_relabel(const RefineResult& b, int k) const {
-  const Eigen::Matrix3d& Q = index_.phase_shifts()[k].Q;
+  const std::vector<int>& moved = index_.phase_shifts()[k].dot;
   std::vector<int> relabel(b.match.size(), -1);
   for (std::size_t i = 0; i < b.match.size(); ++i)
-    if (b.match[i] >= 0) relabel[i] = index_.rotated_dot(Q, b.match[i]);
+    if (b.match[i] >= 0) relabel[i] = moved[b.match[i]];
   return relabel;
 }
 
@@ -411,6 +424,22 @@ std::vector<std::pair<double, int>> PoseEstimator::screen_phase_shifts(
   return out;
 }
 
+RefineResult PoseEstimator::refine_large(
+    const Eigen::Matrix3Xd& P, const RefineResult& r,
+    const std::function<RefineResult(const Eigen::Matrix3Xd&, const RefineResult&)>& refine) const {
+  const Eigen::Matrix3Xd Ps = strided(P, opt_.screen_points);
+  if (Ps.cols() == P.cols()) return refine(P, r);
+  const RefineResult s = refine(Ps, strided(r, opt_.screen_points));
+  if (!s.ok) return s;
+  // Every dot matched and costed at the strided dots' pose: within a few sigma^2
+  // summed of that pose refined on every dot, which only a near-tie needs.
+  RefineOptions once = opt_.refine;
+  once.rounds = 0;
+  RefineResult f = refine_pose(index_, P, s.T_projector_viewer, once);
+  if (!f.ok || f.cost > r.cost + opt_.relabel_margin / static_cast<double>(P.cols())) return f;
+  return refine_pose(index_, P, s.T_projector_viewer, opt_.refine);
+}
+
 RefineResult PoseEstimator::refine_phase_shift(const Eigen::Matrix3Xd& P, const RefineResult& b,
                                                int k) const {
   const Rigid T0 =
@@ -432,13 +461,21 @@ void PoseEstimator::take_best_phase_labelling(const Eigen::Matrix3Xd& P, RefineR
     if (cost > own + opt_.relabel_margin || refined >= opt_.relabel_refine) break;
     if (k < 0) continue;
     ++refined;
-    RefineResult f = refine_phase_shift(P, r, k);
+    RefineResult f = refine_large(P, r, [&](const Eigen::Matrix3Xd& Q, const RefineResult& rq) {
+      return refine_phase_shift(Q, rq, k);
+    });
     if (f.ok && f.cost < r.cost) r = std::move(f);
   }
 }
 
 void PoseEstimator::phase_sweep(const Eigen::Matrix3Xd& P, std::vector<RefineResult>& full) const {
   if (full.empty()) return;
+  // The roll twin of r (refine_large: a large frame's on its strided dots first).
+  auto twin = [&](const RefineResult& r) {
+    return refine_large(P, r, [&](const Eigen::Matrix3Xd& Q, const RefineResult& rq) {
+      return refine_twin(index_, Q, rq, opt_.refine);
+    });
+  };
   // Each result takes its best phase labelling: a shift that explains the frame better
   // (the search's phase put dots across a minigrid gap, or a turned labelling paid for
   // the sphere map's distortion) replaces it. Every result, not only the best: with
@@ -446,7 +483,7 @@ void PoseEstimator::phase_sweep(const Eigen::Matrix3Xd& P, std::vector<RefineRes
   // truth, and only the truth's own labelling fits exactly: the best's twin joins.
   const RefineResult first = full[0];
   if (index_.has_twin()) {
-    RefineResult tw = refine_twin(index_, P, first, opt_.refine);
+    RefineResult tw = twin(first);
     if (tw.ok) add_distinct(full, std::move(tw));
   }
   for (RefineResult& r : full) take_best_phase_labelling(P, r);
@@ -457,7 +494,7 @@ void PoseEstimator::phase_sweep(const Eigen::Matrix3Xd& P, std::vector<RefineRes
   // shift's twin is the truth's labelling.
   if (index_.has_twin() && !same_pose(full[0].T_projector_viewer, first.T_projector_viewer,
                                       opt_.distinct_position, opt_.distinct_angle)) {
-    RefineResult tw = refine_twin(index_, P, full[0], opt_.refine);
+    RefineResult tw = twin(full[0]);
     if (tw.ok) {
       take_best_phase_labelling(P, tw);
       add_distinct(full, std::move(tw));
@@ -678,24 +715,29 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
         dup = dup || same_pose(d, h.T, opt_.distinct_position, opt_.distinct_angle);
       if (!dup) distinct.push_back(h.T);
     }
+    bool explained = false;  // a dense pass: a quick result settles the frame
     for (const Rigid& T : distinct) {
-      RefineResult q = refine_pose(sindex, Pq, T, opt_.quick);
+      if (explained) break;
+      // A dense pass's coarse pose already lands its dots within dense_coarse_tolerance
+      // of the whole lattice's: it is refined there directly.
+      RefineResult q = refine_pose(dense ? index_ : sindex, Pq, T, opt_.quick);
       if (!q.ok) continue;
-      if (search_index_) q = lift(Pq, q);  // over every model dot: all phases in the frame
+      if (!dense) q = lift(Pq, q);  // over every model dot: all phases in the frame
       if (!q.ok) continue;
       // A dense frame's square is of any phase, labelled as the search index's: the
       // lifted pose is then a row shift off, explaining the dots inside the minigrids
-      // but not across their gaps. Such a result takes its best phase labelling before
-      // it is judged settled. (Not in the other passes: on a frame of one phase every
-      // labelling fits about as well, and a high cost there means a wrong pose, whose
-      // relabellings only add near-ties; measured, two more roll twins on the study
-      // bench.)
-      if (dense && q.inliers >= opt_.good_fraction * nq && q.cost > opt_.settled_cost)
-        take_best_phase_labelling(Pq, q);
+      // but not across their gaps, often still within settled_cost (one row in 16
+      // crosses a gap). Such a result takes its best phase labelling, on the strided
+      // dots, before it is judged settled: the phase sweep then finds it in place.
+      // (Not in the other passes: on a frame of one phase every labelling fits about
+      // as well, and a high cost there means a wrong pose, whose relabellings only add
+      // near-ties; measured, two more roll twins on the study bench.)
+      if (dense && q.inliers >= opt_.good_fraction * nq) take_best_phase_labelling(Pq, q);
       // In the whole lattice (dots ~0.6 pitch apart) a wrong pose still lands most dots
       // near some dot: there only a low cost shows a good fit.
       if (!search_index_ || q.cost <= opt_.settled_cost)
         best_refined_inliers = std::max(best_refined_inliers, q.inliers);
+      explained = dense && q.inliers >= opt_.good_fraction * nq && q.cost <= opt_.settled_cost;
       add_distinct(refined, std::move(q));
     }
     if (tried >= effort.min_squares && best_refined_inliers >= opt_.good_fraction * nq) break;
@@ -710,7 +752,12 @@ std::vector<RefineResult> PoseEstimator::search(const Eigen::Matrix3Xd& P,
     if (f.ok) add_distinct(full, std::move(f));
   }
   sort_by_cost(full);
-  if (opt_.relabel_radius > 0 && !full.empty() && !poll.stopped()) relabel_sweep(P, full);
+  // A dense pass whose best explains the frame skips the lattice shifts: each moves
+  // the whole lattice's dots across a minigrid gap (the phase sweep screens them).
+  const bool settled = dense && !full.empty() && full[0].inliers >= opt_.good_fraction * n &&
+                       full[0].cost <= opt_.settled_cost;
+  if (opt_.relabel_radius > 0 && !full.empty() && !settled && !poll.stopped())
+    relabel_sweep(P, full);
   return full;
 }
 

@@ -41,6 +41,7 @@ namespace pt::pose {
 struct PhaseShift {
   int rows = 0;  // lattice rows the labels move by (the phase index moves by as much)
   Eigen::Matrix3d Q = Eigen::Matrix3d::Identity();
+  std::vector<int> dot;  // rotated_dot(Q, id) of every dot id: the label it moves to, or -1
 };
 
 class PatternIndex {

@@ -57,6 +57,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -317,6 +318,13 @@ class PoseEstimator {
                        const Rigid& T_projector_viewer) const;
   // b's matches moved by phase shift k (-1 where a dot leaves the lattice).
   std::vector<int> phase_relabel(const RefineResult& b, int k) const;
+  // refine(points, r) (a relabelled r refined: its twin, a phase shift), for a frame of
+  // more than screen_points dots run on the strided dots, then matched and costed on
+  // every dot at that pose, and refined on every dot only when that cost is within
+  // relabel_margin (summed) of r's: a clear loser is returned as costed.
+  RefineResult refine_large(const Eigen::Matrix3Xd& points, const RefineResult& r,
+                            const std::function<RefineResult(const Eigen::Matrix3Xd&,
+                                                             const RefineResult&)>& refine) const;
   // b relabelled by phase shift k, LM on those labels, then refined.
   RefineResult refine_phase_shift(const Eigen::Matrix3Xd& points, const RefineResult& b,
                                   int k) const;
