@@ -193,7 +193,10 @@ class PoseLoop:
             key = (dots.module_id, "emitter", sel.emitter)
         shares = {key: np.ones(len(points), bool)}
         priors = self._priors(dots.module_id, dots.t) if sel.emitter is not None else {}
-        if len(points) and any(k != key for k in priors):
+        # Only a frame whose own emitter's track predicts its dots is split: a pattern no
+        # track predicts loses a third of its dots to any other track's dense rays by
+        # chance (patterntrack.collision), and they would pose that track wrongly.
+        if len(points) and key in priors and any(k != key for k in priors):
             masks = split_between_tracks(points, priors, self.model, favoured=key)
             if any(k != key for k in masks):  # another tracked peer's dots are here
                 self.collision_frames += 1

@@ -346,3 +346,28 @@ def test_two_peers_in_one_exposure_are_split_between_their_tracks():
     assert caught.emission_index == seq  # the other track's pose has no emission index
     assert next(p for p in poses if p.emitter_track == OTHER).emission_index is None
     assert "1 frames held two tracked peers' patterns" in loop.describe_split()
+
+
+@needs_tracker
+def test_a_new_tracks_frame_is_not_split_with_another_tracks_prediction():
+    # The other phone 15 cm beside the peer, turned alike: its predicted rays pass
+    # within reach of a third of the peer's dots by chance. The peer's first frame (its
+    # emitter's track has no prediction yet) must not pose the other track with them.
+    from fake_module import peer_dots
+    from patterntrack.rigid_motion import exp_rotation
+
+    model, T_dp = peer_model("iphone-13-pro")
+    loop = PoseLoop(model, T_dp)
+    axis = np.array([1, 0.2, 0])
+    R = exp_rotation(0.3 * axis / np.linalg.norm(axis))
+    truth = {EMITTER: np.array([-0.3, 0.0, 0.0]), OTHER: np.array([-0.15, 0.02, 0.0])}
+    dots = {e: peer_dots(R, t) for e, t in truth.items()}
+    for seq in range(6):  # the other phone alone: its track
+        f = wire.decode(wire.encode(MID, one_band_frame(seq, *dots[OTHER], OTHER))).payload
+        loop.update(frame_dots(f, seq / 30))
+    f = wire.decode(wire.encode(MID, one_band_frame(6, *dots[EMITTER], EMITTER))).payload
+    poses = loop.update(frame_dots(f, 6 / 30))
+    assert loop.collision_frames == 0
+    assert [p.emitter_track for p in poses] == [EMITTER]
+    assert poses[0].inliers == len(dots[EMITTER][1])
+    assert np.linalg.norm(poses[0].T_ir_projector[:3, 3] - truth[EMITTER]) < 0.02
