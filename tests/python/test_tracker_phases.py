@@ -95,6 +95,25 @@ def test_a_timing_label_keeps_the_phase_through_a_lost_track(lattice):
     assert _angle_deg(est.R, T_vp.R) < 0.5
 
 
+@pytest.mark.parametrize(
+    ("key", "phase", "seed"), [("white-wall:0:1", 3, 1), ("white-wall:45left:1.5", 1, 1)]
+)
+def test_one_phase_at_15_fps_never_holds_the_roll_twin_as_ok(lattice, key, phase, seed):
+    # A 60 Hz emitter caught every fourth emission (a module sharing 30 FPS between two
+    # peers): one phase on every frame, whose roll twin lands on another phase and fits
+    # nearly as well. The track may call a frame ambiguous, never the twin ok.
+    tracker = pt.Tracker(lattice)
+    ok = 0
+    for pts, T_vp, _phase, t in list(_frames(lattice, lambda k: phase, 60, key=key, seed=seed))[
+        ::2
+    ]:
+        est = tracker.update(pts, t)
+        if est.ok:
+            ok += 1
+            assert _angle_deg(est.R, T_vp.R) < 5.0
+    assert ok >= 24  # of 30 frames
+
+
 def test_bad_timing_label_is_refused(lattice):
     tracker = pt.Tracker(lattice)
     with pytest.raises(ValueError, match="timing"):

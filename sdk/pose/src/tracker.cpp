@@ -80,29 +80,39 @@ void Tracker::weigh_twin(const Eigen::Matrix3Xd& points, PoseEstimate& e, double
   evidence_ *= std::exp(-std::max(0.0, dt) / opt_.twin_memory);
   if (timestamp < twin_quiet_until_) return;
   // The twin of this frame's own measurement: no drift of a separately tracked twin.
-  const PoseEstimate a = est_.twin_of(points, e);
+  const PoseEstimate twin = est_.twin_of(points, e);
   const double n = static_cast<double>(points.cols());
   // The twin's refined cost is the evidence, also when it fails the estimator's fit
   // test on this frame (a frame the track fits poorly too); too few dots is no twin.
-  if (a.inliers < opt_.min_track_fraction * e.inliers) {
+  if (twin.inliers < opt_.min_track_fraction * e.inliers) {
     evidence_ = 0.0;
     twin_quiet_until_ = timestamp + opt_.twin_recheck;
     identity_open_ = false;  // the twin does not explain the frame
     twin_ruled_out_ = true;
     return;
   }
+  // Each side in its labelling that fits best: the frames cannot tell the phase, and a
+  // row shift off its best costs a side more than what tells the twin from the truth.
+  const PoseEstimate a = best_labelling(points, twin);
+  const PoseEstimate t = best_labelling(points, e);
   // One frame's say is bounded: a frame that fits neither well (a partial or doubled
   // pattern, a reflection) must not settle the question for twin_recheck seconds.
-  evidence_ += std::clamp(n * (a.cost - e.cost), -opt_.twin_frame_clip, opt_.twin_frame_clip);
+  const double frame_evidence = n * (a.cost - t.cost);
+  evidence_ += std::clamp(frame_evidence, -opt_.twin_frame_clip, opt_.twin_frame_clip);
   if (evidence_ < -opt_.twin_switch) {
-    // The twin explains the dots better: it becomes the track.
-    pose_ = a.T_viewer_projector;
+    // The twin explains the dots better: it becomes the track, with the phases its
+    // labels show (all of them moved).
+    const PoseEstimate s = est_.refine_from(points, a.T_viewer_projector, opt_.track_tolerance);
+    pose_ = s.T_viewer_projector;
     e.T_viewer_projector = pose_;
-    e.raw_T_viewer_projector = a.T_viewer_projector;
-    e.matches = a.matches;
-    e.inliers = a.inliers;
-    e.rms = a.rms;
-    e.cost = a.cost;
+    e.raw_T_viewer_projector = pose_;
+    e.matches = s.matches;
+    e.inliers = s.inliers;
+    e.rms = s.rms;
+    e.cost = s.cost;
+    e.matched_phases = s.matched_phases;
+    e.phase_shifts = s.phase_shifts;
+    e.possible_phases = s.possible_phases;
     e.source = "twin";
     evidence_ = -evidence_;
     twin_ruled_out_ = false;
@@ -137,13 +147,15 @@ std::map<int, double> Tracker::screen_phase_shifts(const Eigen::Matrix3Xd& point
   const int n = static_cast<int>(points.cols());
   std::map<int, double> best;  // rows -> cheapest parity's screened cost
   if (static_cast<int>(e.matches.size()) != n) return best;
+  // The points e was refined on (its matches and cost are theirs).
+  const Eigen::Matrix3Xd P = est_.on_surface(points);
   // Screened like the estimator's phase sweep: one Gauss-Newton step on the relabelled
   // dots, a dot that leaves the lattice costing as much as an unmatched one.
   const double clip_half = 0.5 * ro.cost_clip * ro.cost_clip;
   auto screened = [&](const std::vector<int>& labels, const Rigid& T_pv) {
     int count = 0;
     for (const int id : labels) count += id >= 0;
-    return gauss_newton_cost(index, points, labels, T_pv, ro) + clip_half * (n - count);
+    return gauss_newton_cost(index, P, labels, T_pv, ro) + clip_half * (n - count);
   };
   const Rigid T_pv = e.raw_T_viewer_projector.inverse();
   std::vector<int> relabel(e.matches.size());
@@ -156,6 +168,23 @@ std::map<int, double> Tracker::screen_phase_shifts(const Eigen::Matrix3Xd& point
   }
   best[0] = screened(e.matches, T_pv);
   return best;
+}
+
+PoseEstimate Tracker::best_labelling(const Eigen::Matrix3Xd& points, const PoseEstimate& e) const {
+  // The shift that screens cheapest, refined: a row shift turns the pose by 1-4 deg,
+  // more than the screen's one Gauss-Newton step covers (demo frames, simulated: the
+  // true labelling of a twin screened 5-17 sigma^2 above it and refined 10-20 below).
+  int rows = 0;
+  double least = std::numeric_limits<double>::infinity();
+  for (const auto& [r, c] : screen_phase_shifts(points, e))
+    if (r != 0 && c < least) {
+      least = c;
+      rows = r;
+    }
+  if (rows == 0) return e;
+  PoseEstimate f = est_.phase_shifted(est_.on_surface(points), e, rows);
+  if (static_cast<Eigen::Index>(f.matches.size()) != points.cols() || f.cost >= e.cost) return e;
+  return f;
 }
 
 void Tracker::weigh_phase_shifts(const Eigen::Matrix3Xd& points, const PoseEstimate& e) {
@@ -188,20 +217,41 @@ bool Tracker::phase_step(int& step) const {
   return false;
 }
 
-void Tracker::hold_phase_step(const Eigen::Matrix3Xd& points, PoseEstimate& e, const Rigid& pred) {
+bool Tracker::timed_phase(const FrameTiming& timing, int& phase) const {
   const int count = static_cast<int>(est_.index().phases().size());
-  int step = 0;
-  if (last_phase_ < 0 || frame_count_ != last_phase_frame_ + 1 || !phase_step(step) || !e.ok ||
-      e.matched_phases.size() != 1)
-    return;
-  const int d = ((last_phase_ + step - e.matched_phases[0]) % count + count) % count;
+  if (!timing.known() || timing.emitter_track != offset_track_ || label_offsets_.empty())
+    return false;
+  // The offset most of the recent frames show, when it is a clear majority of them.
+  for (const int c : label_offsets_) {
+    const auto agree = std::count(label_offsets_.begin(), label_offsets_.end(), c);
+    if (agree >= opt_.phase_step_frames / 2 + 1 &&
+        2 * agree > static_cast<long>(label_offsets_.size())) {
+      phase = static_cast<int>((timing.emission_index + c) % count);
+      return true;
+    }
+  }
+  return false;
+}
+
+void Tracker::hold_phase_step(const Eigen::Matrix3Xd& points, PoseEstimate& e, const Rigid& pred,
+                              const FrameTiming& timing) {
+  const int count = static_cast<int>(est_.index().phases().size());
+  if (!e.ok || e.matched_phases.size() != 1) return;
+  // The phase the frame should show: from its emission index and the track's recent
+  // label offsets, else from the previous frame and the step the frames keep.
+  int want = 0, step = 0;
+  if (!timed_phase(timing, want)) {
+    if (last_phase_ < 0 || frame_count_ != last_phase_frame_ + 1 || !phase_step(step)) return;
+    want = last_phase_ + step;
+  }
+  const int d = ((want - e.matched_phases[0]) % count + count) % count;
   if (d == 0) return;
   // The labelling that shows the expected phase: of its row shifts (d rows on, or the
   // rest of the way round back), the one whose pose lands nearest the prediction.
   PoseEstimate best;
   double best_angle = std::numeric_limits<double>::infinity();
   for (const int rows : {d, d - count}) {
-    PoseEstimate f = est_.phase_shifted(points, e, rows);
+    PoseEstimate f = est_.phase_shifted(est_.on_surface(points), e, rows);
     const double a = rotation_angle_between(f.T_viewer_projector.R, pred.R);
     if (f.ok && a < best_angle) {
       best_angle = a;
@@ -217,14 +267,25 @@ void Tracker::hold_phase_step(const Eigen::Matrix3Xd& points, PoseEstimate& e, c
   e = std::move(best);
 }
 
-void Tracker::note_phase_step(const PoseEstimate& e, bool fresh) {
+void Tracker::note_phase_step(const PoseEstimate& e, bool fresh, const FrameTiming& timing) {
   const int count = static_cast<int>(est_.index().phases().size());
   if (count < 2) return;
   // A twin switch relabels every dot (phase k becomes about 3 - k): the steps reverse.
   if (e.source == "twin") phase_steps_.clear();
-  if (fresh || e.source == "twin") last_phase_ = -1;
+  if (fresh || e.source == "twin") {
+    last_phase_ = -1;
+    label_offsets_.clear();
+  }
   if (!e.ok || e.matched_phases.size() != 1) return;
   const int k = e.matched_phases[0];
+  if (timing.known()) {
+    if (timing.emitter_track != offset_track_) label_offsets_.clear();
+    offset_track_ = timing.emitter_track;
+    label_offsets_.push_back(
+        static_cast<int>(((k - timing.emission_index) % count + count) % count));
+    if (label_offsets_.size() > static_cast<std::size_t>(opt_.phase_step_frames))
+      label_offsets_.erase(label_offsets_.begin());
+  }
   if (last_phase_ >= 0 && frame_count_ == last_phase_frame_ + 1) {
     phase_steps_.push_back(((k - last_phase_) % count + count) % count);
     if (phase_steps_.size() > static_cast<std::size_t>(opt_.phase_step_frames))
@@ -255,7 +316,7 @@ void Tracker::resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, boo
       }
     }
     if (rows != 0 && std::find(frame.begin(), frame.end(), rows) != frame.end()) {
-      const PoseEstimate f = est_.phase_shifted(points, e, rows);
+      const PoseEstimate f = est_.phase_shifted(est_.on_surface(points), e, rows);
       if (f.ok) {
         const Rigid D = e.raw_T_viewer_projector.inverse() * f.raw_T_viewer_projector;
         pose_ = pose_ * D;
@@ -293,7 +354,7 @@ void Tracker::resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, boo
     }
   }
   if (phase_rows_.size() == 1 && phase_rows_[0] != 0) {
-    const PoseEstimate f = est_.phase_shifted(points, e, phase_rows_[0]);
+    const PoseEstimate f = est_.phase_shifted(est_.on_surface(points), e, phase_rows_[0]);
     if (f.ok) {
       const Rigid D = e.raw_T_viewer_projector.inverse() * f.raw_T_viewer_projector;
       pose_ = pose_ * D;
@@ -302,6 +363,7 @@ void Tracker::resolve_phase(const Eigen::Matrix3Xd& points, PoseEstimate& e, boo
       e.T_viewer_projector = pose_;
       e.source = "phase";
       if (last_phase_ >= 0) last_phase_ = ((last_phase_ + phase_rows_[0]) % count + count) % count;
+      for (int& c : label_offsets_) c = ((c + phase_rows_[0]) % count + count) % count;
       phase_rows_ = {0};
     }
   }
@@ -373,11 +435,11 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
     // p becomes the frame's answer: into the track, its roll twin weighed, its phase
     // bookkept (`continued`: p kept the track's labels).
     auto take = [&](PoseEstimate p, bool continued) {
-      if (continued) hold_phase_step(points, p, pred);
+      if (continued) hold_phase_step(points, p, pred, timing);
       const bool fresh = accept(p, timestamp);
       weigh_twin(points, p, timestamp, dt, fresh);
       resolve_phase(points, p, fresh, continued && p.source != "twin", pred, timing);
-      note_phase_step(p, fresh);
+      note_phase_step(p, fresh, timing);
       report_identity(p);
       return p;
     };
@@ -461,7 +523,7 @@ PoseEstimate Tracker::update(const Eigen::Matrix3Xd& points, double timestamp,
     const bool fresh = accept(f, timestamp);
     weigh_twin(points, f, timestamp, 0.0, fresh);
     resolve_phase(points, f, true, false, f.T_viewer_projector, timing);
-    note_phase_step(f, true);
+    note_phase_step(f, true, timing);
     report_identity(f);
   }
   return f;

@@ -249,7 +249,9 @@ class PoseEstimator {
 
   // The estimate e relabelled by `rows` phase rows (one of e.phase_shifts), refined
   // and validated like refine_from, with its phases reported; ok = false when no
-  // phase shift moves by that many rows or it does not explain the frame.
+  // phase shift moves by that many rows or it does not explain the frame. Unlike the
+  // other entry points it takes the points as they are: pass on_surface(points) for
+  // a cost comparable with theirs.
   PoseEstimate phase_shifted(const Eigen::Matrix3Xd& points, const PoseEstimate& e, int rows) const;
 
   // The roll twin of an estimate (its raw_T_viewer_projector and matches), refined
@@ -261,6 +263,10 @@ class PoseEstimator {
   // a tracked pose against the pattern's symmetries at a fraction of a search's cost.
   PoseEstimate relabellings_of(const Eigen::Matrix3Xd& points,
                                const Rigid& T_viewer_projector) const;
+
+  // The points every entry point works on: moved onto their local surface (opt_.surface).
+  // The last frame's result is kept: a tracker asks several times about one frame.
+  Eigen::Matrix3Xd on_surface(const Eigen::Matrix3Xd& points) const;
 
   const PatternIndex& index() const { return index_; }
   // The index the search's squares come from: one phase of a multi-phase model.
@@ -290,9 +296,6 @@ class PoseEstimator {
   // Validates the points (throws on NaN or inf) and sets est.matches; false, with the
   // reason, when there are too few or too many dots to search.
   bool admit(const Eigen::Matrix3Xd& points, PoseEstimate& est) const;
-  // The points every entry point works on: moved onto their local surface (opt_.surface).
-  // The last frame's result is kept: a tracker asks several times about one frame.
-  Eigen::Matrix3Xd on_surface(const Eigen::Matrix3Xd& points) const;
   struct SurfaceMemo {
     std::mutex mu;
     Eigen::Matrix3Xd in, out;

@@ -26,7 +26,9 @@
 // The near-180-degree roll twin fits almost every single frame as well as the
 // truth (docs/pattern.md), and it moves consistently, so neither the prior nor the
 // gate separates them. The tracker therefore refines the twin of each frame's
-// measurement and sums the refined costs of both over time; when the twin
+// measurement and sums the refined costs of both over time, each in its labelling
+// that fits best (a model of several phases: the frame's phase is open, and a row
+// shift off costs a side more than what tells the twin from the truth); when the twin
 // explains the dots better by twin_switch (whitened sigma^2, summed over dots
 // and frames) the track switches to it (source "twin"), and once it is worse by
 // twin_settled it is not weighed for twin_recheck seconds; weighing then goes on
@@ -60,9 +62,13 @@
 // lattice's rows are close); once consecutive frames show a constant phase step
 // (phase_step_frames) a frame that breaks it takes the expected phase when that
 // explains it as well. An optional timing label per frame (emitter
-// track id and emission index, from the module) ties the absolute phase to the
-// emission index once resolved, so a track that is lost and re-acquired, or a
-// frame the search alone labels, takes the known phase at once.
+// track id and emission index, from the module) gives that expected phase first:
+// the emitter steps one phase per emission, so the track's labels keep one offset
+// to the emission index, which most of the last phase_step_frames timed frames show
+// (a frame after an odd number of missed emissions shows another phase, and its
+// labels slip onto the old one). Once the phase is resolved the label ties the
+// absolute phase to the emission index, so a track that is lost and re-acquired, or
+// a frame the search alone labels, takes the known phase at once.
 #pragma once
 
 #include <Eigen/Core>
@@ -178,6 +184,9 @@ class Tracker {
   // row shift of the index (0: e's own), the cheapest parity per row count.
   std::map<int, double> screen_phase_shifts(const Eigen::Matrix3Xd& points,
                                             const PoseEstimate& e) const;
+  // e or, when it refines cheaper, e moved by the phase shift that screens cheapest (with
+  // its phases reported); e itself for a model of one phase.
+  PoseEstimate best_labelling(const Eigen::Matrix3Xd& points, const PoseEstimate& e) const;
   // Adds each phase shift's screened cost over e's own labelling on this frame to
   // phase_excess_ (rows relative to the track's labels).
   void weigh_phase_shifts(const Eigen::Matrix3Xd& points, const PoseEstimate& e);
@@ -187,11 +196,17 @@ class Tracker {
   // The emitter's phase step per frame: the step all but one of the last
   // phase_step_frames consecutive frames took (in the track's labels); false: none yet.
   bool phase_step(int& step) const;
-  // A tracked frame of one phase that breaks the known step is relabelled onto the
-  // expected phase when that explains it as well (within the estimator's phase_margin).
-  void hold_phase_step(const Eigen::Matrix3Xd& points, PoseEstimate& e, const Rigid& pred);
-  // Records the step from the previous frame's phase to e's (after its labels settle).
-  void note_phase_step(const PoseEstimate& e, bool fresh);
+  // The phase a frame of this timing shows in the track's labels: its emission index
+  // plus the offset (phase - emission index) most of the track's recent frames showed.
+  bool timed_phase(const FrameTiming& timing, int& phase) const;
+  // A tracked frame of one phase that breaks the phase its timing label gives (else the
+  // known step) is relabelled onto that phase when that explains it as well (within the
+  // estimator's phase_margin).
+  void hold_phase_step(const Eigen::Matrix3Xd& points, PoseEstimate& e, const Rigid& pred,
+                       const FrameTiming& timing);
+  // Records the step from the previous frame's phase to e's and its label offset (after
+  // its labels settle).
+  void note_phase_step(const PoseEstimate& e, bool fresh, const FrameTiming& timing);
 
   PoseEstimator est_;
   TrackerOptions opt_;
@@ -221,6 +236,10 @@ class Tracker {
   int last_phase_ = -1;                   // phase of the last one-phase frame, track's labels
   long long last_phase_frame_ = -2;       // ... its frame_count_
   std::vector<int> phase_steps_;          // steps between consecutive frames, newest last
+  // (phase - emission index) mod phases of the recent timed frames of emitter track
+  // offset_track_, in the track's labels, newest last.
+  std::vector<int> label_offsets_;
+  int offset_track_ = -1;
 };
 
 }  // namespace pt::pose
