@@ -171,20 +171,17 @@ std::map<int, double> Tracker::screen_phase_shifts(const Eigen::Matrix3Xd& point
 }
 
 PoseEstimate Tracker::best_labelling(const Eigen::Matrix3Xd& points, const PoseEstimate& e) const {
-  // The shift that screens cheapest, refined: a row shift turns the pose by 1-4 deg,
-  // more than the screen's one Gauss-Newton step covers (demo frames, simulated: the
-  // true labelling of a twin screened 5-17 sigma^2 above it and refined 10-20 below).
-  int rows = 0;
-  double least = std::numeric_limits<double>::infinity();
-  for (const auto& [r, c] : screen_phase_shifts(points, e))
-    if (r != 0 && c < least) {
-      least = c;
-      rows = r;
-    }
-  if (rows == 0) return e;
-  PoseEstimate f = est_.phase_shifted(est_.on_surface(points), e, rows);
-  if (static_cast<Eigen::Index>(f.matches.size()) != points.cols() || f.cost >= e.cost) return e;
-  return f;
+  // Every row shift refined: a shift turns the pose by 1-4 deg, more than the screen's
+  // one Gauss-Newton step covers (demo frames, simulated: the true labelling of a twin
+  // screened 5-17 sigma^2 above it and refined 10-20 below), so the screen cannot pick.
+  PoseEstimate best = e;
+  for (const auto& [rows, screened] : screen_phase_shifts(points, e)) {
+    if (rows == 0) continue;
+    PoseEstimate f = est_.phase_shifted(est_.on_surface(points), e, rows);
+    if (static_cast<Eigen::Index>(f.matches.size()) == points.cols() && f.cost < best.cost)
+      best = std::move(f);
+  }
+  return best;
 }
 
 void Tracker::weigh_phase_shifts(const Eigen::Matrix3Xd& points, const PoseEstimate& e) {

@@ -184,8 +184,8 @@ class Tracker {
   // row shift of the index (0: e's own), the cheapest parity per row count.
   std::map<int, double> screen_phase_shifts(const Eigen::Matrix3Xd& points,
                                             const PoseEstimate& e) const;
-  // e or, when it refines cheaper, e moved by the phase shift that screens cheapest (with
-  // its phases reported); e itself for a model of one phase.
+  // e or, when one refines cheaper, the cheapest of e moved by each row shift (with its
+  // phases reported); e itself for a model of one phase.
   PoseEstimate best_labelling(const Eigen::Matrix3Xd& points, const PoseEstimate& e) const;
   // Adds each phase shift's screened cost over e's own labelling on this frame to
   // phase_excess_ (rows relative to the track's labels).
