@@ -225,15 +225,17 @@ def track_free_running(demo, camera: str, order: str) -> dict:
             demo.host.to_host_ns(mid, fr.exposure_start_ns) if demo.host.synced(mid) else None
         )
         # The chosen emission's track (posed or not), and any other track a collision
-        # split gave a pose; each against the truth of the phone it is (the truth log),
-        # once per phone: two tracks of one phone (a track the lock started over) count
-        # as one frame of that pair, the chosen emission's first.
+        # split gave a pose; each against the truth of the phone it is (the truth log:
+        # the phone this exposure's chosen emission lit, so a track the lock moved to
+        # another phone is graded against that one), once per phone: two tracks of one
+        # phone (a track the lock started over) count as one frame of that pair, the
+        # chosen emission's first.
         graded: set[int] = set()
         for track in dict.fromkeys([sel.emitter, *poses]):
-            if track is not None and votes[(m, track)]:
-                phone = votes[(m, track)].most_common(1)[0][0]
-            elif track == sel.emitter:
-                phone = lit_phone
+            if track == sel.emitter and lit_phone is not None:
+                phone = lit_phone  # the phone this exposure's chosen emission lit
+            elif track is not None and votes[(m, track)]:
+                phone = votes[(m, track)].most_common(1)[0][0]  # a split: its usual phone
             else:
                 continue
             if phone is None or phone == m or phone in graded:
