@@ -97,6 +97,31 @@ def test_a_stream_lagging_the_host_clock_by_tens_of_ms_still_matches():
     assert (ident.identify(1).phone, ident.identify(2).phone) == ("phone-A", "phone-B")
 
 
+def test_one_gross_outlier_does_not_veto_the_right_phone():
+    a, b = HandHeld(11), HandHeld(12)
+    phones = {"phone-A": a, "phone-B": b}
+    world = _pose(exp_rotation(np.array([0.3, -0.2, 1.0])), [1.0, -2.0, 0.5])
+    twin = np.diag([-1.0, -1.0, 1.0, 1.0])  # half a turn about the device's z axis
+
+    def identify(**params):
+        ident = PeerIdentifier(IdentityParams(**params))
+        for k in range(int(6 * FPS)):
+            t = k / FPS
+            # One frame at 3 s posed on the roll twin: the motions through it are off.
+            T = world @ a.at(t) @ (twin if k == 3 * FPS else np.eye(4))
+            ident.add_track(1, t, T)
+            if k % int(FPS / STREAM_HZ) == 0:
+                for name, body in phones.items():
+                    ident.add_phone(name, t, body.at(t))
+        return ident.identify(1)
+
+    answer = identify()
+    assert answer.phone == "phone-A", answer
+    assert answer.mean_cost < IdentityParams().max_mean_cost
+    # Uncapped, that one motion vetoes the right phone.
+    assert identify(max_motion_cost=math.inf).phone is None
+
+
 def test_bad_poses_are_refused_and_counted():
     ident = PeerIdentifier()
     bad = np.eye(4)

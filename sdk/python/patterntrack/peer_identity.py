@@ -46,6 +46,9 @@ class IdentityParams:
     sigma_trans_m: float = 0.02  # one motion's translation error, plus the share below
     sigma_trans_share: float = 0.03  # of the motion's length (scale error, timing)
     max_mean_cost: float = 6.0  # mean cost per motion above which a phone cannot be it
+    # One motion's cost counts up to this: a gross outlier (a wrong pose, a motion across
+    # a relabelling, an AR relocalisation) is one poor motion, not a veto on the phone.
+    max_motion_cost: float = 16.0
     min_margin: float = 20.0  # summed cost the runner-up must lose by (about e^-10)
     min_motions: int = 4  # compared motions before any decision
 
@@ -170,7 +173,7 @@ class PeerIdentifier:
             length = float(np.linalg.norm(M_p[:3, 3]))
             sigma_t = p.sigma_trans_m + p.sigma_trans_share * length
             trans = float(np.linalg.norm(M_obs[:3, 3] - M_p[:3, 3]))
-            total += (rot / p.sigma_rot_rad) ** 2 + (trans / sigma_t) ** 2
+            total += min((rot / p.sigma_rot_rad) ** 2 + (trans / sigma_t) ** 2, p.max_motion_cost)
             used += 1
         return total, used
 
