@@ -285,10 +285,12 @@ class PoseLoop:
 
 
 OWN_EMITTER_TOL_M = 0.05  # a track posed this close to the module's own LiDAR is it
-# Poses of a track judged for that, newest first; it is the own LiDAR while all of
-# them sit there (one frame holding both patterns may pose the own one on a peer's
-# track, a whole run of them does not).
+# A track is the own LiDAR once OWN_EMITTER_POSES of its poses sit there and none of
+# its last OWN_EMITTER_WINDOW poses sat elsewhere: one frame holding both patterns may
+# pose the own one on a peer's track, and a track that also poses elsewhere holds a
+# peer (its pulses within the exposure of the own LiDAR's: one track to the lock).
 OWN_EMITTER_POSES = 4
+OWN_EMITTER_WINDOW = 30
 
 
 def is_own_emitter(T_ir_projector: np.ndarray, T_ir_own_projector: np.ndarray) -> bool:
@@ -312,9 +314,10 @@ class PhoneNames:
     the same body, turned by a fixed body-frame transform.
 
     `own_emitters` (module hex -> T_ir_projector of its own phone's LiDAR, 4x4) names a
-    module's own phone from a few poses: a track whose last OWN_EMITTER_POSES poses
-    sit where that LiDAR does (`is_own_emitter`) is the observer, without waiting
-    for motion; once they stop sitting there it is judged by motion again."""
+    module's own phone from a few poses: a track whose poses all sit where that LiDAR
+    does (`is_own_emitter`; OWN_EMITTER_POSES of them, none elsewhere among its last
+    OWN_EMITTER_WINDOW) is the observer, without waiting for motion; a track with a
+    pose elsewhere is judged by motion."""
 
     def __init__(self, every_s: float = 0.5, own_emitters: dict | None = None) -> None:
         from patterntrack.peer_identity import PeerIdentifier
@@ -336,14 +339,14 @@ class PhoneNames:
         it cannot tell; `observer`: the name of the phone whose module saw it."""
         own = self.own_emitters.get(pose.module)
         if observer is not None and own is not None and pose.emitter_track is not None:
-            at_own = self._at_own.setdefault(pose.peer, deque(maxlen=OWN_EMITTER_POSES))
+            at_own = self._at_own.setdefault(pose.peer, deque(maxlen=OWN_EMITTER_WINDOW))
             at_own.append(is_own_emitter(pose.T_ir_projector, own))
-            if len(at_own) == at_own.maxlen and all(at_own):
+            if len(at_own) >= OWN_EMITTER_POSES and all(at_own):
                 self._judged[pose.peer] = (pose.t, observer)
                 pose.phone = observer
                 return observer
-            if self._judged.get(pose.peer, (0.0, None))[1] == observer and not any(at_own):
-                self._judged.pop(pose.peer)  # it left the own LiDAR: motion decides
+            if self._judged.get(pose.peer, (0.0, None))[1] == observer and not at_own[-1]:
+                self._judged.pop(pose.peer)  # it poses elsewhere too: motion decides
         if pose.frame != "phone_world" or pose.emitter_track is None:
             return None  # only world poses of emitter tracks can be compared
         with self._lock:

@@ -90,6 +90,10 @@ def test_the_modules_own_lidar_is_named_from_a_few_poses_and_nothing_else_is():
     # never the observer.
     track = [peer, peer, near, peer, peer, peer]
     assert all(names.name(pose(T, track=4), observer="alice") is None for T in track)
+    # Nor a track that posed a peer and then the own LiDAR a few times: both patterns'
+    # pulses fall in its exposures (one track to the lock), and it holds that peer.
+    track = [peer] + [near] * OWN_EMITTER_POSES
+    assert all(names.name(pose(T, track=6), observer="alice") is None for T in track)
     # Once the own track's poses leave the LiDAR, the name goes (motion decides).
     for _ in range(OWN_EMITTER_POSES):
         last = names.name(pose(peer), observer="alice")
