@@ -333,3 +333,19 @@ def test_free_running_phones_are_locked_on_tracked_and_named(tmp_path):
 def test_free_running_options_are_checked(capsys):
     assert main(["demo", "--bench"]) == 1  # free-running by default
     assert "--emitters controlled-slots" in capsys.readouterr().err
+
+
+def test_an_emitter_tracks_identity_line_says_what_the_host_made_of_it():
+    from patterntrack_cli.demo.command import describe_identity
+
+    def track(named, reason="", wrong=0):
+        ident = {"motions": 5, "mean_cost": 1.0, "margin": 30.0, "reason": reason}
+        return {"truth": {"phone-B": 40, "phone-C": 2}, "identifier": ident, "poses": 42,
+                "named_poses": 20 if named else 0, "named_wrong": wrong,
+                "named_after_s": 2.1 if named else None, "named": named}  # fmt: skip
+
+    assert describe_identity(track("phone-B")).startswith("named phone-B (right) 2.1 s")
+    assert "WRONG, it is phone-B" in describe_identity(track("phone-C", wrong=20))
+    assert "no phone moves like" in describe_identity(track(None, "no phone moves like this"))
+    # Named by the identifier only after the run's last pose: said so, not left blank.
+    assert "told only after its last pose" in describe_identity(track(None))

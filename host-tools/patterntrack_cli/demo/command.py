@@ -268,7 +268,8 @@ def describe_identity(track: dict) -> str:
     """Which phone the host named an emitter track, graded against the truth."""
     truth = max(track["truth"], key=track["truth"].get)
     if track["named"] is None:
-        why = track["identifier"]["reason"]
+        # No reason: the identifier could tell only after the track's last pose.
+        why = track["identifier"]["reason"] or "told only after its last pose"
         return f"not named yet: {why} ({track['poses']} poses; it is {truth})"
     verdict = "right" if track["named"] == truth else f"WRONG, it is {truth}"
     return (
