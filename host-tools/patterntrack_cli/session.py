@@ -326,7 +326,6 @@ class PhoneNames:
         self.every_s = every_s
         self.own_emitters = dict(own_emitters or {})
         self._at_own: dict[str, deque] = {}  # track -> its last poses: at the own LiDAR?
-        self._last_pose: dict[str, np.ndarray] = {}  # track -> its last world pose, 4x4
         self._judged: dict[str, tuple[float, str | None]] = {}
         self._lock = threading.Lock()  # phone poses arrive on the stream's thread
 
@@ -350,12 +349,8 @@ class PhoneNames:
         if pose.frame != "phone_world" or pose.emitter_track is None:
             return None  # only world poses of emitter tracks can be compared
         with self._lock:
-            last = self._last_pose.get(pose.peer)
-            if pose.relabelled and last is not None:
-                # Its earlier poses were of the old labelling: T_new = T_old D, with D
-                # from its previous pose (off by that frame's motion, a few mm).
-                self.identifier.relabel_track(pose.peer, np.linalg.inv(last) @ pose.T)
-            self._last_pose[pose.peer] = pose.T
+            if pose.relabelled:  # its earlier poses were of the old labelling
+                self.identifier.relabel_track(pose.peer, pose.T)
             self.identifier.add_track(pose.peer, pose.t, pose.T)
         last_t, phone = self._judged.get(pose.peer, (-math.inf, None))
         if pose.t - last_t >= self.every_s:

@@ -18,6 +18,7 @@ from .track_common import (
     Printer,
     add_output_options,
     check_server_options,
+    device_projector,
     peer_model,
     publish,
     start_server,
@@ -74,8 +75,7 @@ def own_emitters(recs: list[dict], T_phone_ir: dict[int, np.ndarray]) -> dict:
         mid = int(r["module_id"], 16)
         dev = phones.get(r.get("phone") or "")
         if mid in T_phone_ir and dev is not None:
-            T_dp = se3(dev["T_device_projector"]["R"], dev["T_device_projector"]["t"])
-            out[module_hex(mid)] = np.linalg.inv(T_phone_ir[mid]) @ T_dp
+            out[module_hex(mid)] = np.linalg.inv(T_phone_ir[mid]) @ device_projector(dev)
     return out
 
 

@@ -51,6 +51,12 @@ def add_output_options(p, serve_default: bool) -> None:
     )
 
 
+def device_projector(dev: dict) -> np.ndarray:
+    """T_device_projector (4x4) of a phone model's entry in patterns/devices.json."""
+    T = dev["T_device_projector"]
+    return se3(T["R"], T["t"])
+
+
 def peer_model(name: str):
     import patterntrack as pt
 
@@ -62,8 +68,7 @@ def peer_model(name: str):
             f"unknown --peer-phone {name!r}; choose one of {', '.join(sorted(phones))}"
         )
     dev = phones[name]
-    T = dev["T_device_projector"]
-    return pt.PatternModel.builtin(dev["pattern"]), se3(T["R"], T["t"])
+    return pt.PatternModel.builtin(dev["pattern"]), device_projector(dev)
 
 
 def app_tokens() -> set[str]:

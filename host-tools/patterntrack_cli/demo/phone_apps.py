@@ -52,9 +52,15 @@ class PhoneApps:
             d = rng.normal(size=3)
             self.drift.append(d / np.linalg.norm(d))
         self.fed = 0  # samples already given to the host, per stream
+        self._samples: dict[tuple[int, int], tuple[float, np.ndarray]] = {}
 
     def sample(self, phone: int, k: int) -> tuple[float, np.ndarray]:
         """(scene s, T_worldP_phone 4x4) of phone `phone`'s k-th stream sample."""
+        if (phone, k) not in self._samples:
+            self._samples[(phone, k)] = self._render(phone, k)
+        return self._samples[(phone, k)]
+
+    def _render(self, phone: int, k: int) -> tuple[float, np.ndarray]:
         from patterntrack.rigid_motion import exp_rotation
 
         from ..session import se3

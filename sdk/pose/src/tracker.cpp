@@ -175,9 +175,10 @@ PoseEstimate Tracker::best_labelling(const Eigen::Matrix3Xd& points, const PoseE
   // one Gauss-Newton step covers (demo frames, simulated: the true labelling of a twin
   // screened 5-17 sigma^2 above it and refined 10-20 below), so the screen cannot pick.
   PoseEstimate best = e;
+  const Eigen::Matrix3Xd P = est_.on_surface(points);  // once: a local surface fit
   for (const auto& [rows, screened] : screen_phase_shifts(points, e)) {
     if (rows == 0) continue;
-    PoseEstimate f = est_.phase_shifted(est_.on_surface(points), e, rows);
+    PoseEstimate f = est_.phase_shifted(P, e, rows);
     if (static_cast<Eigen::Index>(f.matches.size()) == points.cols() && f.cost < best.cost)
       best = std::move(f);
   }
@@ -247,8 +248,9 @@ void Tracker::hold_phase_step(const Eigen::Matrix3Xd& points, PoseEstimate& e, c
   // rest of the way round back), the one whose pose lands nearest the prediction.
   PoseEstimate best;
   double best_angle = std::numeric_limits<double>::infinity();
+  const Eigen::Matrix3Xd P = est_.on_surface(points);
   for (const int rows : {d, d - count}) {
-    PoseEstimate f = est_.phase_shifted(est_.on_surface(points), e, rows);
+    PoseEstimate f = est_.phase_shifted(P, e, rows);
     const double a = rotation_angle_between(f.T_viewer_projector.R, pred.R);
     if (f.ok && a < best_angle) {
       best_angle = a;

@@ -132,14 +132,18 @@ class PeerIdentifier:
     def forget_track(self, track: object) -> None:
         self._tracks.pop(track, None)
 
-    def relabel_track(self, track: object, D: np.ndarray) -> None:
+    def relabel_track(self, track: object, T_new: np.ndarray) -> None:
         """The track's poses are of another labelling of the same body (the roll twin,
-        another phase: T_new = T_old D, D fixed in the body frame, 4x4): re-express its
-        history in the new one, so its motions compare with the phones' again."""
+        another phase: T_new = T_old D, D fixed in the body frame), and `T_new` (4x4) is
+        its next pose in the new one: re-express its history in it, with D from the
+        track's last pose (off by that frame's motion, a few mm), so its motions compare
+        with the phones' again."""
         history = self._tracks.get(track)
-        if history is None or not _valid_pose(D):
+        if history is None or not history.T or not _valid_pose(T_new):
             return
-        history.T = deque(T @ D for T in history.T)
+        D = np.linalg.inv(history.T[-1]) @ np.asarray(T_new, dtype=np.float64)
+        if _valid_pose(D):
+            history.T = deque(T @ D for T in history.T)
 
     def _add(self, table: dict, key: object, t: float, T: np.ndarray) -> None:
         if not math.isfinite(t) or not _valid_pose(T):
